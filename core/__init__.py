@@ -1,0 +1,1 @@
+"""occluscope core: the method and the simulation (numpy/shapely only)."""
