@@ -249,3 +249,89 @@ class PhantomPredictions:
             occ_width=z,
             route=(),
         )
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """K obstacles at one instant, as the sensor model and spawn-point search see them.
+
+    ids: (K,) int; kind: (K,) AgentType codes; static: (K,) bool; x, y (m), heading (rad),
+    v (m/s), length, width (m): (K,). footprints: K shapely polygons (oriented rectangles
+    unless the obstacle has another shape).
+    """
+
+    ids: np.ndarray
+    kind: np.ndarray
+    static: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    v: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    footprints: tuple = ()
+
+    def __post_init__(self) -> None:
+        ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
+        k = ids.shape[0]
+        ids.setflags(write=False)
+        object.__setattr__(self, "ids", ids)
+        for name in ("x", "y", "heading", "v", "length", "width"):
+            a = _arr(name, getattr(self, name), shape=(k,))
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"obstacles: {name} must be finite")
+            object.__setattr__(self, name, a)
+        if np.any(self.length <= 0) or np.any(self.width <= 0):
+            raise ValueError("obstacles: length and width must be positive")
+        kind = np.asarray(self.kind, dtype=np.int64).reshape(k)
+        static = np.asarray(self.static, dtype=bool).reshape(k)
+        object.__setattr__(self, "kind", kind)
+        object.__setattr__(self, "static", static)
+        fps = tuple(self.footprints)
+        if not fps and k:
+            import shapely
+
+            fps = tuple(shapely.polygons(_rect_corners(self.x, self.y, self.heading,
+                                                        self.length, self.width)))
+        if len(fps) != k:
+            raise ValueError(f"obstacles: expected {k} footprints, got {len(fps)}")
+        object.__setattr__(self, "footprints", fps)
+
+    @property
+    def n(self) -> int:
+        return self.ids.shape[0]
+
+    @staticmethod
+    def empty() -> ObstacleSet:
+        z = np.zeros(0)
+        return ObstacleSet(np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), z, z, z, z,
+                           z, z, ())
+
+    @staticmethod
+    def from_arrays(ids, x, y, heading, v, length, width, kind=None, static=None) -> ObstacleSet:
+        """Rectangular obstacles from plain arrays (kind defaults to CAR, static to v == 0)."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        k = ids.shape[0]
+        v = np.broadcast_to(np.asarray(v, dtype=float), (k,))
+        kind = np.full(k, int(AgentType.CAR)) if kind is None else kind
+        static = (v == 0) if static is None else static
+        return ObstacleSet(ids, kind, static, x, y, heading, v,
+                           np.broadcast_to(np.asarray(length, float), (k,)),
+                           np.broadcast_to(np.asarray(width, float), (k,)))
+
+    def subset(self, mask_or_index) -> ObstacleSet:
+        idx = np.arange(self.n)[mask_or_index]
+        return ObstacleSet(self.ids[idx], self.kind[idx], self.static[idx], self.x[idx],
+                           self.y[idx], self.heading[idx], self.v[idx], self.length[idx],
+                           self.width[idx], tuple(self.footprints[i] for i in idx))
+
+
+def _rect_corners(x, y, heading, length, width) -> np.ndarray:
+    """(K, 4, 2) corners of oriented rectangles (counter-clockwise)."""
+    c, s = np.cos(heading), np.sin(heading)
+    hl, hw = np.asarray(length) / 2, np.asarray(width) / 2
+    lx = np.stack([hl, -hl, -hl, hl], axis=-1)
+    ly = np.stack([hw, hw, -hw, -hw], axis=-1)
+    px = np.asarray(x)[..., None] + lx * c[..., None] - ly * s[..., None]
+    py = np.asarray(y)[..., None] + lx * s[..., None] + ly * c[..., None]
+    return np.stack([px, py], axis=-1)

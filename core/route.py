@@ -1,0 +1,335 @@
+"""Route over the lanelet graph, the reference path and its Frenet frame.
+
+The reference path is a smooth polyline resampled at a fixed arc-length spacing, with
+heading and curvature per vertex. Conversions between Cartesian (x, y) and Frenet (s, d)
+are vectorised over arrays of points; d is positive to the left of the path.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from .types import _arr
+from .world import Goal, RoadMap
+
+
+class RouteError(ValueError):
+    """No route or reference path can be built."""
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _resample(xy: np.ndarray, spacing: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-6])
+    xy = xy[keep]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    if s[-1] <= spacing:
+        raise RouteError(f"reference path is too short ({s[-1]:.2f} m)")
+    n = int(np.ceil(s[-1] / spacing)) + 1
+    si = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(si, s, xy[:, 0]), np.interp(si, s, xy[:, 1])])
+
+
+def _smooth(xy: np.ndarray, sigma_pts: float) -> np.ndarray:
+    """Gaussian smoothing of a polyline's vertices with its end points held fixed."""
+    if sigma_pts <= 0:
+        return xy
+    half = int(np.ceil(3 * sigma_pts))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma_pts) ** 2)
+    k /= k.sum()
+    # Reflect about the end points (point reflection) so straight ends stay straight.
+    head = 2 * xy[0] - xy[1 : half + 1][::-1]
+    tail = 2 * xy[-1] - xy[-half - 1 : -1][::-1]
+    padded = np.vstack([head, xy, tail])
+    out = np.column_stack([np.convolve(padded[:, i], k, mode="valid") for i in range(2)])
+    out[0], out[-1] = xy[0], xy[-1]
+    return out
+
+
+@dataclass(frozen=True)
+class ReferencePath:
+    """A resampled reference path.
+
+    xy: (M, 2) vertices in m; s: (M,) arc length in m (s[0] = 0); heading: (M,) rad;
+    kappa: (M,) curvature in 1/m (positive turning left); dkappa: (M,) in 1/m^2.
+    """
+
+    xy: np.ndarray
+    s: np.ndarray
+    heading: np.ndarray
+    kappa: np.ndarray
+    dkappa: np.ndarray
+
+    def __post_init__(self) -> None:
+        xy = _arr("xy", self.xy, ndim=2)
+        m = xy.shape[0]
+        if xy.shape[1] != 2 or m < 3:
+            raise RouteError("reference path needs at least 3 points")
+        object.__setattr__(self, "xy", xy)
+        for name in ("s", "heading", "kappa", "dkappa"):
+            object.__setattr__(self, name, _arr(name, getattr(self, name), shape=(m,)))
+        if np.any(np.diff(self.s) <= 0):
+            raise RouteError("reference path arc length must increase strictly")
+
+    @staticmethod
+    def from_polyline(
+        xy: np.ndarray, spacing: float = 0.5, smoothing: float = 1.0
+    ) -> ReferencePath:
+        """Resample a polyline (K, 2) at `spacing` m and smooth it with a Gaussian of
+        `smoothing` m standard deviation; compute heading and curvature."""
+        xy = np.asarray(xy, dtype=np.float64)
+        if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 2:
+            raise RouteError(f"a polyline of shape (K>=2, 2) is needed, got {xy.shape}")
+        if not np.all(np.isfinite(xy)):
+            raise RouteError("reference polyline has non-finite coordinates")
+        pts = _resample(xy, spacing)
+        pts = _smooth(pts, smoothing / spacing)
+        pts = _resample(pts, spacing)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        dx = np.gradient(pts[:, 0], s)
+        dy = np.gradient(pts[:, 1], s)
+        heading = np.unwrap(np.arctan2(dy, dx))
+        kappa = np.gradient(heading, s)
+        kappa = _smooth(np.column_stack([kappa, kappa]), 1.0)[:, 0] if kappa.size > 8 else kappa
+        dkappa = np.gradient(kappa, s)
+        return ReferencePath(pts, s, _wrap(heading), kappa, dkappa)
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    @property
+    def linestring(self) -> shapely.LineString:
+        return shapely.LineString(self.xy)
+
+    def sample(self, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Interpolated (x, y, heading, kappa, dkappa) at arc lengths s (any shape); beyond
+        the ends the path is extended along its end tangents."""
+        s = np.asarray(s, dtype=np.float64)
+        sc = np.clip(s, self.s[0], self.s[-1])
+        hu = np.unwrap(self.heading)
+        x = np.interp(sc, self.s, self.xy[:, 0])
+        y = np.interp(sc, self.s, self.xy[:, 1])
+        h = np.interp(sc, self.s, hu)
+        over = s - sc
+        x = x + over * np.cos(h)
+        y = y + over * np.sin(h)
+        k = np.interp(sc, self.s, self.kappa)
+        dk = np.interp(sc, self.s, self.dkappa)
+        return x, y, _wrap(h), k, dk
+
+    def to_cartesian(self, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Points (..., 2) at Frenet coordinates s, d (same shape)."""
+        x, y, h, _, _ = self.sample(s)
+        d = np.asarray(d, dtype=np.float64)
+        return np.stack([x - d * np.sin(h), y + d * np.cos(h)], axis=-1)
+
+    def to_frenet(
+        self, xy: np.ndarray, max_distance: float = np.inf, chunk: int = 256
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Project points (..., 2) onto the path.
+
+        Returns s, d (shape xy.shape[:-1]) and a mask `inside`, False where the foot of the
+        perpendicular falls before the start or past the end of the path, or where |d|
+        exceeds max_distance. Outside points still get the nearest-point values.
+        """
+        pts = np.asarray(xy, dtype=np.float64)
+        shape = pts.shape[:-1]
+        pts = pts.reshape(-1, 2)
+        a = self.xy[:-1]
+        ab = self.xy[1:] - a
+        ab2 = np.einsum("ij,ij->i", ab, ab)
+        s_out = np.empty(len(pts))
+        d_out = np.empty(len(pts))
+        inside = np.empty(len(pts), dtype=bool)
+        for i in range(0, len(pts), chunk):  # chunks bound memory, not a per-point loop
+            p = pts[i : i + chunk]
+            ap = p[:, None, :] - a[None, :, :]
+            u = np.einsum("qmj,mj->qm", ap, ab) / ab2
+            uc = np.clip(u, 0.0, 1.0)
+            foot = a[None] + uc[..., None] * ab[None]
+            dist2 = np.sum((p[:, None, :] - foot) ** 2, axis=-1)
+            j = np.argmin(dist2, axis=1)
+            q = np.arange(len(p))
+            uj = u[q, j]
+            cross = ab[j, 0] * ap[q, j, 1] - ab[j, 1] * ap[q, j, 0]
+            seglen = np.sqrt(ab2[j])
+            s_out[i : i + chunk] = self.s[j] + np.clip(uj, 0, 1) * seglen
+            d_signed = np.sign(cross) * np.sqrt(dist2[q, j])
+            d_out[i : i + chunk] = d_signed
+            before = (j == 0) & (uj < 0)
+            after = (j == len(ab) - 1) & (uj > 1)
+            inside[i : i + chunk] = ~(before | after) & (np.abs(d_signed) <= max_distance)
+        return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
+
+
+# ---------------------------------------------------------------------------------------
+# Routing on the lanelet graph
+
+
+def start_lanelet(road: RoadMap, xy: np.ndarray, heading: float) -> int:
+    """The lanelet containing xy whose direction best matches heading."""
+    cands = road.lanelets_at(xy)
+    if not cands:
+        raise RouteError(f"position ({xy[0]:.2f}, {xy[1]:.2f}) is not on any lanelet")
+    best, best_err = cands[0], np.inf
+    for lid in cands:
+        ll = road.lanelets[lid]
+        h = _lanelet_heading_at(ll.center, xy)
+        err = abs(float(_wrap(h - heading)))
+        if err < best_err:
+            best, best_err = lid, err
+    return best
+
+
+def _lanelet_heading_at(center: np.ndarray, xy: np.ndarray) -> float:
+    d = np.linalg.norm(center - xy, axis=1)
+    i = int(np.clip(np.argmin(d), 0, len(center) - 2))
+    v = center[i + 1] - center[i]
+    return float(np.arctan2(v[1], v[0]))
+
+
+def goal_lanelets(road: RoadMap, goal: Goal) -> set[int]:
+    """Lanelets that satisfy the goal's position part (empty when the goal is time-only)."""
+    ids = {lid for lid in goal.lanelets if lid in road.lanelets}
+    if goal.area is not None and not goal.area.is_empty:
+        for lid, ll in road.lanelets.items():
+            if ll.polygon.intersects(goal.area):
+                ids.add(lid)
+    return ids
+
+
+def plan_route(
+    road: RoadMap, start: int, goals: set[int], lane_change_cost: float = 15.0
+) -> list[int]:
+    """Cheapest lanelet sequence from start to any goal lanelet (Dijkstra).
+
+    Edges: successors (cost = length of the lanelet left behind) and changes to a
+    same-direction neighbour (a fixed cost). Without goal lanelets the route follows the
+    straightest successors for up to 300 m.
+    """
+    if not goals:
+        return _straight_ahead(road, start, 300.0)
+    if start in goals:
+        return [start]
+    dist = {start: 0.0}
+    prev: dict[int, int] = {}
+    heap = [(0.0, start)]
+    while heap:
+        c, lid = heapq.heappop(heap)
+        if lid in goals:
+            path = [lid]
+            while path[-1] != start:
+                path.append(prev[path[-1]])
+            return path[::-1]
+        if c > dist.get(lid, np.inf):
+            continue
+        ll = road.lanelets[lid]
+        edges = [(n, ll.length) for n in ll.successors]
+        edges += [(n, lane_change_cost) for n in (ll.left_neighbor, ll.right_neighbor) if n]
+        for n, w in edges:
+            if n not in road.lanelets:
+                continue
+            nc = c + w
+            if nc < dist.get(n, np.inf):
+                dist[n] = nc
+                prev[n] = lid
+                heapq.heappush(heap, (nc, n))
+    raise RouteError(f"the goal cannot be reached from lanelet {start} over the lanelet graph")
+
+
+def _straight_ahead(road: RoadMap, start: int, length: float) -> list[int]:
+    route = [start]
+    total = road.lanelets[start].length
+    while total < length:
+        ll = road.lanelets[route[-1]]
+        succ = [n for n in ll.successors if n in road.lanelets and n not in route]
+        if not succ:
+            break
+        h_end = _end_heading(ll.center)
+        nxt = min(succ, key=lambda n: abs(_wrap(_start_heading(road.lanelets[n].center) - h_end)))
+        route.append(nxt)
+        total += road.lanelets[nxt].length
+    return route
+
+
+def _end_heading(c: np.ndarray) -> float:
+    v = c[-1] - c[-2]
+    return float(np.arctan2(v[1], v[0]))
+
+
+def _start_heading(c: np.ndarray) -> float:
+    v = c[1] - c[0]
+    return float(np.arctan2(v[1], v[0]))
+
+
+def route_polyline(road: RoadMap, route: list[int], extend: float = 30.0) -> np.ndarray:
+    """Centre-line polyline along a route. A lane change runs along the first lane for
+    half its length and continues on the neighbour; the path is extended past the end
+    along straightest successors by `extend` m (or straight on where there are none)."""
+    pts: list[np.ndarray] = []
+    i = 0
+    while i < len(route):
+        ll = road.lanelets[route[i]]
+        c = ll.center
+        nxt = route[i + 1] if i + 1 < len(route) else None
+        if nxt is not None and nxt in (ll.left_neighbor, ll.right_neighbor):
+            half = ll.length / 2.0
+            a = c[ll.center_s <= half]
+            nb = road.lanelets[nxt]
+            b = nb.center[nb.center_s >= half]
+            pts.append(a)
+            pts.append(b)
+            i += 2  # the neighbour's remaining centre line is already in
+            continue
+        pts.append(c)
+        i += 1
+    xy = np.vstack(pts)
+    # Extension beyond the last lanelet.
+    tail: list[np.ndarray] = []
+    last = route[-1]
+    ext = _straight_ahead(road, last, road.lanelets[last].length + extend)[1:]
+    for lid in ext:
+        tail.append(road.lanelets[lid].center)
+    if tail:
+        xy = np.vstack([xy, *tail])
+    else:
+        h = _end_heading(xy)
+        xy = np.vstack([xy, xy[-1] + extend * np.array([np.cos(h), np.sin(h)])])
+    return xy
+
+
+def reference_path_for(
+    road: RoadMap,
+    start_xy: np.ndarray,
+    start_heading: float,
+    goal: Goal,
+    spacing: float = 0.5,
+    smoothing: float = 1.0,
+    back: float = 10.0,
+) -> tuple[list[int], ReferencePath]:
+    """Route and reference path from a start pose to the goal.
+
+    The path starts `back` m behind the start (along the start lanelet's predecessors, or
+    straight back) so that the start lies well inside the projection domain.
+    """
+    start = start_lanelet(road, np.asarray(start_xy, float), start_heading)
+    route = plan_route(road, start, goal_lanelets(road, goal))
+    xy = route_polyline(road, route)
+    ll = road.lanelets[start]
+    preds = [p for p in ll.predecessors if p in road.lanelets]
+    if preds:
+        pc = road.lanelets[preds[0]]
+        xy = np.vstack([pc.center[pc.center_s >= pc.length - back], xy])
+    else:
+        h = _start_heading(xy)
+        xy = np.vstack([xy[0] - back * np.array([np.cos(h), np.sin(h)]), xy])
+    return route, ReferencePath.from_polyline(xy, spacing=spacing, smoothing=smoothing)

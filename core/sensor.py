@@ -1,0 +1,309 @@
+"""The sensor model: visible and occluded areas, kept apart by cause.
+
+    A_v = (A_r ∩ A_L) minus (A_b ∪ A_o)
+
+A_r is the sensor sector (radius, opening angle) around the ego pose, A_L the drivable
+area. A_b is what the road's own boundary hides: the paper's conservative assumption that
+buildings line the streets, so the sensor never sees past the road edge and a corner hides
+the crossing street. It is computed exactly by casting rays from the sensor to every
+boundary vertex (and just beside it) plus evenly spaced rays for the range arc. A_o is the
+union of the shadows obstacles cast inside what the boundary leaves visible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from .types import ObstacleSet
+from .world import RoadMap
+
+EMPTY = shapely.Polygon()
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """radius in m; fov (opening angle) in deg, centred on the ego heading;
+    min_visible_fraction: share of an obstacle's footprint that must be visible for it to
+    count as detected; arc_step in deg: ray spacing along the range arc."""
+
+    radius: float = 50.0
+    fov: float = 360.0
+    min_visible_fraction: float = 0.1
+    arc_step: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"sensor radius must be positive, got {self.radius!r}")
+        if not (0 < self.fov <= 360):
+            raise ValueError(f"sensor opening angle must be in (0, 360] deg, got {self.fov!r}")
+        if not (0 < self.min_visible_fraction <= 1):
+            raise ValueError("min_visible_fraction must be in (0, 1]")
+        if not (0 < self.arc_step <= 30):
+            raise ValueError("arc_step must be in (0, 30] deg")
+
+
+@dataclass(frozen=True)
+class BoundaryView:
+    """What the road boundary lets the sensor see from one pose.
+
+    origin (2,), heading (rad); in_range: sensor sector ∩ road; visible: the part of
+    in_range not hidden by the road boundary; occluded: in_range minus visible (A_b).
+    """
+
+    origin: np.ndarray
+    heading: float
+    in_range: BaseGeometry
+    visible: BaseGeometry
+    occluded: BaseGeometry
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """The sensor model's output for one pose and one set of occluding obstacles.
+
+    visible: A_v; occluded_obstacles: A_o (inside the boundary-visible area, behind
+    obstacles, obstacle footprints excluded); occluded_boundary: A_b; in_range: A_r ∩ A_L.
+    obstacle_ids: (K,) ids of the occluders within range; shadows: K geometries (the road
+    area each one hides, footprint excluded); visible_fraction: (K,) share of each
+    footprint that is visible; detected: ids whose fraction reaches the threshold.
+    """
+
+    origin: np.ndarray
+    heading: float
+    in_range: BaseGeometry
+    visible: BaseGeometry
+    occluded_obstacles: BaseGeometry
+    occluded_boundary: BaseGeometry
+    obstacle_ids: np.ndarray
+    shadows: tuple[BaseGeometry, ...]
+    visible_fraction: np.ndarray
+    detected: tuple[int, ...]
+    boundary_visible: BaseGeometry = field(default=EMPTY)
+
+    @property
+    def occluded(self) -> BaseGeometry:
+        return shapely.union(self.occluded_obstacles, self.occluded_boundary)
+
+    def shadow_of(self, obstacle_id: int) -> BaseGeometry:
+        hit = np.flatnonzero(self.obstacle_ids == obstacle_id)
+        return self.shadows[int(hit[0])] if hit.size else EMPTY
+
+
+def _boundary_edges(area: BaseGeometry) -> np.ndarray:
+    """(E, 2, 2) segments of every ring (exteriors and holes) of a (multi)polygon."""
+    rings = []
+    for poly in getattr(area, "geoms", [area]):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        rings.append(np.asarray(poly.exterior.coords))
+        rings.extend(np.asarray(r.coords) for r in poly.interiors)
+    segs = [np.stack([r[:-1], r[1:]], axis=1) for r in rings if len(r) > 1]
+    if not segs:
+        return np.zeros((0, 2, 2))
+    e = np.concatenate(segs)
+    keep = np.linalg.norm(e[:, 1] - e[:, 0], axis=1) > 1e-9
+    return e[keep]
+
+
+def _arc_angles(heading: float, fov_deg: float, step: float) -> np.ndarray:
+    """Angles of the range arc's vertices; the sector polygon and the visibility rays
+    share them, so the two arcs coincide exactly (no slivers between them)."""
+    if fov_deg >= 360:
+        n = int(np.ceil(360.0 / step))
+        return heading + np.linspace(-np.pi, np.pi, n, endpoint=False)
+    half = np.radians(fov_deg) / 2
+    n = max(int(np.ceil(fov_deg / step)), 2) + 1
+    return heading + np.linspace(-half, half, n)
+
+
+def _sector(origin: np.ndarray, heading: float, radius: float, fov_deg: float, step: float):
+    ang = _arc_angles(heading, fov_deg, step)
+    arc = origin + radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    if fov_deg >= 360:
+        return shapely.Polygon(arc)
+    return shapely.Polygon(np.vstack([origin, arc]))
+
+
+class SensorModel:
+    """Built once per road map; `view` is a pure function of pose and obstacles."""
+
+    def __init__(self, road: RoadMap, config: SensorConfig | None = None) -> None:
+        self.road = road
+        self.config = config or SensorConfig()
+        self._edges = _boundary_edges(road.drivable)
+        shapely.prepare(road.drivable)
+
+    def boundary_view(self, origin: np.ndarray, heading: float) -> BoundaryView:
+        cfg = self.config
+        o = np.asarray(origin, dtype=np.float64)
+        sector = _sector(o, heading, cfg.radius, cfg.fov, cfg.arc_step)
+        in_range = shapely.intersection(self.road.drivable, sector)
+        if in_range.is_empty:
+            return BoundaryView(o, heading, EMPTY, EMPTY, EMPTY)
+        star = self._visibility_polygon(o, heading)
+        visible = shapely.intersection(in_range, star)
+        visible = _polygonal(visible)
+        occluded = _polygonal(shapely.difference(in_range, visible))
+        return BoundaryView(o, heading, in_range, visible, occluded)
+
+    def _visibility_polygon(self, o: np.ndarray, heading: float) -> BaseGeometry:
+        """Star-shaped region visible from o when every road edge is a wall."""
+        cfg = self.config
+        r = cfg.radius
+        e = self._edges
+        # Keep the edges that come within range of the sensor.
+        a, b = e[:, 0], e[:, 1]
+        ab = b - a
+        u = np.clip(np.einsum("ij,ij->i", o - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+        dist = np.linalg.norm(a + u[:, None] * ab - o, axis=1)
+        e = e[dist < r]
+        a, b = e[:, 0], e[:, 1]
+        eps = 1e-4
+        verts = np.concatenate([a, b]) if len(e) else np.zeros((0, 2))
+        vd = np.linalg.norm(verts - o, axis=1)
+        verts = verts[vd < r * 1.0001]
+        # Where edges cross the range circle, so the region's corners there are exact.
+        if len(e):
+            ab = b - a
+            ao = a - o
+            qa = np.einsum("ij,ij->i", ab, ab)
+            qb = 2 * np.einsum("ij,ij->i", ao, ab)
+            qc = np.einsum("ij,ij->i", ao, ao) - r * r
+            disc = qb * qb - 4 * qa * qc
+            ok = disc >= 0
+            sq = np.sqrt(np.where(ok, disc, 0.0))
+            w = np.concatenate([(-qb - sq) / (2 * qa), (-qb + sq) / (2 * qa)])
+            okw = np.concatenate([ok, ok]) & (w >= 0) & (w <= 1)
+            cross_pts = np.concatenate([a, a]) + w[:, None] * np.concatenate([ab, ab])
+            verts = np.vstack([verts, cross_pts[okw]])
+        va = np.arctan2(verts[:, 1] - o[1], verts[:, 0] - o[0])
+        arc_ang = _arc_angles(heading, cfg.fov, cfg.arc_step)
+        ang = np.concatenate([va - eps, va, va + eps, arc_ang])
+        full = cfg.fov >= 360
+        if not full:
+            half = np.radians(cfg.fov) / 2
+            rel = (ang - heading + np.pi) % (2 * np.pi) - np.pi
+            ang = ang[np.abs(rel) <= half]
+            ang = np.concatenate([ang, [heading - half, heading + half]])
+            ang = heading + ((ang - heading + np.pi) % (2 * np.pi) - np.pi)
+        ang = np.unique(ang)
+        d = np.column_stack([np.cos(ang), np.sin(ang)])
+        t = np.full(len(ang), r)
+        if len(e):
+            ab = b - a
+            ao = a - o
+            den = d[:, None, 0] * ab[None, :, 1] - d[:, None, 1] * ab[None, :, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = (ao[None, :, 0] * ab[None, :, 1] - ao[None, :, 1] * ab[None, :, 0]) / den
+                w = (ao[None, :, 0] * d[:, None, 1] - ao[None, :, 1] * d[:, None, 0]) / den
+            hit = (np.abs(den) > 1e-12) & (tt > 1e-7) & (w >= -1e-9) & (w <= 1 + 1e-9)
+            tt = np.where(hit, tt, np.inf)
+            t = np.minimum(t, tt.min(axis=1))
+        pts = o + d * t[:, None]
+        if not full:
+            pts = np.vstack([o, pts])
+        poly = shapely.Polygon(pts)
+        if not poly.is_valid:
+            poly = shapely.make_valid(poly)
+        return poly
+
+    def view(
+        self,
+        origin: np.ndarray,
+        heading: float,
+        obstacles: ObstacleSet,
+        boundary: BoundaryView | None = None,
+    ) -> Visibility:
+        """Visible and occluded areas from a sensor pose, with `obstacles` as occluders.
+
+        Pass a `boundary` view computed for the same pose to reuse it (the closed loop
+        evaluates ground truth and the detected subset from one pose).
+        """
+        cfg = self.config
+        bv = boundary if boundary is not None else self.boundary_view(origin, heading)
+        o = bv.origin
+        if obstacles.n:
+            dist = np.hypot(obstacles.x - o[0], obstacles.y - o[1])
+            reach = dist - 0.5 * np.hypot(obstacles.length, obstacles.width)
+            near = np.flatnonzero(reach < cfg.radius)
+        else:
+            near = np.zeros(0, int)
+        ids = obstacles.ids[near]
+        fps = [obstacles.footprints[i] for i in near]
+        if bv.in_range.is_empty or not len(near):
+            return Visibility(
+                o, bv.heading, bv.in_range, bv.visible, EMPTY, bv.occluded, ids,
+                tuple(EMPTY for _ in near), np.zeros(len(near)), (), bv.visible,
+            )
+        hulls = _shadow_hulls(o, fps, cfg.radius)
+        fp_arr = np.array(fps, dtype=object)
+        shadows_full = shapely.difference(hulls, fp_arr)
+        shadow_union = shapely.union_all(shadows_full)
+        fp_union = shapely.union_all(fp_arr)
+        occ_obst = _polygonal(shapely.intersection(bv.visible, shadow_union))
+        visible = _polygonal(shapely.difference(bv.visible, shapely.union(shadow_union, fp_union)))
+        # Detection: an obstacle's own shadow never covers its footprint, so a footprint
+        # is seen where it lies in the boundary-visible area outside every shadow.
+        unseen = shapely.union(shadow_union, bv.occluded)
+        seen_region = shapely.difference(bv.in_range, unseen)
+        areas = shapely.area(fp_arr)
+        seen = shapely.area(shapely.intersection(fp_arr, seen_region))
+        frac = np.where(areas > 0, seen / np.maximum(areas, 1e-12), 0.0)
+        detected = tuple(int(i) for i in ids[frac >= cfg.min_visible_fraction])
+        shadows = tuple(shapely.intersection(shadows_full, bv.visible))
+        return Visibility(
+            o, bv.heading, bv.in_range, visible, occ_obst, bv.occluded, ids, shadows, frac,
+            detected, bv.visible,
+        )
+
+
+def _shadow_hulls(o: np.ndarray, fps: list[BaseGeometry], radius: float) -> np.ndarray:
+    """Per footprint, the region hidden behind it up to beyond the sensor range
+    (footprint included): the convex hull of its vertices and far points on rays
+    through them, with intermediate far points so wide obstacles are covered too."""
+    coords, index = [], []
+    far = radius * 1.2
+    for i, fp in enumerate(fps):
+        v = np.asarray(shapely.get_coordinates(shapely.convex_hull(fp)))
+        rel = v - o
+        c = np.arctan2(*(np.mean(rel, axis=0)[::-1]))
+        ang = (np.arctan2(rel[:, 1], rel[:, 0]) - c + np.pi) % (2 * np.pi) - np.pi
+        lo, hi = ang.min(), ang.max()
+        if hi - lo >= np.pi - 1e-6 or shapely.covers(fp, shapely.Point(o)):
+            # The sensor sits inside or wrapped by this footprint: it hides everything.
+            coords.append(o + far * 1.5 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]))
+            index.append(np.full(4, i))
+            continue
+        k = max(int(np.ceil((hi - lo) / np.radians(10))), 1) + 1
+        fa = c + np.linspace(lo, hi, k)
+        # Far enough that the chords between far points stay outside the range.
+        reach = far / np.cos(min((hi - lo) / (2 * (k - 1)), 1.2))
+        fp_far = o + reach * np.column_stack([np.cos(fa), np.sin(fa)])
+        pts = np.vstack([v, fp_far])
+        coords.append(pts)
+        index.append(np.full(len(pts), i))
+    mp = shapely.multipoints(np.vstack(coords), indices=np.concatenate(index))
+    return shapely.convex_hull(mp)
+
+
+MIN_PART_AREA = 1e-3  # m^2: floating-point slivers along shared edges are far smaller
+
+
+def _polygonal(g: BaseGeometry) -> BaseGeometry:
+    """Keep the polygons of a set-operation result; drop lines, points and slivers."""
+    if g.is_empty:
+        return EMPTY
+    if g.geom_type == "Polygon":
+        return g if g.area >= MIN_PART_AREA else EMPTY
+    parts = shapely.get_parts(shapely.get_parts(g))  # collections may nest multipolygons
+    parts = parts[shapely.get_type_id(parts) == 3]  # polygons
+    parts = parts[shapely.area(parts) >= MIN_PART_AREA]
+    if len(parts) == 0:
+        return EMPTY
+    if len(parts) == 1:
+        return parts[0]
+    return shapely.multipolygons(parts)
