@@ -55,14 +55,10 @@ def straight(start: tuple[float, float], heading: float, length: float, step: fl
     """Centre polyline of a straight piece."""
     n = max(int(np.ceil(length / step)), 1) + 1
     u = np.linspace(0.0, length, n)
-    return np.column_stack(
-        [start[0] + u * np.cos(heading), start[1] + u * np.sin(heading)]
-    )
+    return np.column_stack([start[0] + u * np.cos(heading), start[1] + u * np.sin(heading)])
 
 
-def arc(
-    start: tuple[float, float], heading: float, radius: float, angle: float, step: float = 0.5
-):
+def arc(start: tuple[float, float], heading: float, radius: float, angle: float, step: float = 0.5):
     """Centre polyline of a circular arc starting at `start` with `heading`, turning by
     `angle` rad (positive: left) on `radius` m."""
     n = max(int(np.ceil(abs(angle) * radius / step)), 2) + 1

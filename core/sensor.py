@@ -236,8 +236,17 @@ class SensorModel:
         fps = [obstacles.footprints[i] for i in near]
         if bv.in_range.is_empty or not len(near):
             return Visibility(
-                o, bv.heading, bv.in_range, bv.visible, EMPTY, bv.occluded, ids,
-                tuple(EMPTY for _ in near), np.zeros(len(near)), (), bv.visible,
+                o,
+                bv.heading,
+                bv.in_range,
+                bv.visible,
+                EMPTY,
+                bv.occluded,
+                ids,
+                tuple(EMPTY for _ in near),
+                np.zeros(len(near)),
+                (),
+                bv.visible,
             )
         hulls = _shadow_hulls(o, fps, cfg.radius)
         fp_arr = np.array(fps, dtype=object)
@@ -256,8 +265,17 @@ class SensorModel:
         detected = tuple(int(i) for i in ids[frac >= cfg.min_visible_fraction])
         shadows = tuple(shapely.intersection(shadows_full, bv.visible))
         return Visibility(
-            o, bv.heading, bv.in_range, visible, occ_obst, bv.occluded, ids, shadows, frac,
-            detected, bv.visible,
+            o,
+            bv.heading,
+            bv.in_range,
+            visible,
+            occ_obst,
+            bv.occluded,
+            ids,
+            shadows,
+            frac,
+            detected,
+            bv.visible,
         )
 
 

@@ -291,8 +291,11 @@ class ObstacleSet:
         if not fps and k:
             import shapely
 
-            fps = tuple(shapely.polygons(_rect_corners(self.x, self.y, self.heading,
-                                                        self.length, self.width)))
+            fps = tuple(
+                shapely.polygons(
+                    _rect_corners(self.x, self.y, self.heading, self.length, self.width)
+                )
+            )
         if len(fps) != k:
             raise ValueError(f"obstacles: expected {k} footprints, got {len(fps)}")
         object.__setattr__(self, "footprints", fps)
@@ -304,8 +307,9 @@ class ObstacleSet:
     @staticmethod
     def empty() -> ObstacleSet:
         z = np.zeros(0)
-        return ObstacleSet(np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), z, z, z, z,
-                           z, z, ())
+        return ObstacleSet(
+            np.zeros(0, int), np.zeros(0, int), np.zeros(0, bool), z, z, z, z, z, z, ()
+        )
 
     @staticmethod
     def from_arrays(ids, x, y, heading, v, length, width, kind=None, static=None) -> ObstacleSet:
@@ -315,15 +319,32 @@ class ObstacleSet:
         v = np.broadcast_to(np.asarray(v, dtype=float), (k,))
         kind = np.full(k, int(AgentType.CAR)) if kind is None else kind
         static = (v == 0) if static is None else static
-        return ObstacleSet(ids, kind, static, x, y, heading, v,
-                           np.broadcast_to(np.asarray(length, float), (k,)),
-                           np.broadcast_to(np.asarray(width, float), (k,)))
+        return ObstacleSet(
+            ids,
+            kind,
+            static,
+            x,
+            y,
+            heading,
+            v,
+            np.broadcast_to(np.asarray(length, float), (k,)),
+            np.broadcast_to(np.asarray(width, float), (k,)),
+        )
 
     def subset(self, mask_or_index) -> ObstacleSet:
         idx = np.arange(self.n)[mask_or_index]
-        return ObstacleSet(self.ids[idx], self.kind[idx], self.static[idx], self.x[idx],
-                           self.y[idx], self.heading[idx], self.v[idx], self.length[idx],
-                           self.width[idx], tuple(self.footprints[i] for i in idx))
+        return ObstacleSet(
+            self.ids[idx],
+            self.kind[idx],
+            self.static[idx],
+            self.x[idx],
+            self.y[idx],
+            self.heading[idx],
+            self.v[idx],
+            self.length[idx],
+            self.width[idx],
+            tuple(self.footprints[i] for i in idx),
+        )
 
 
 def _rect_corners(x, y, heading, length, width) -> np.ndarray:

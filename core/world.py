@@ -112,8 +112,9 @@ class Obstacle:
         if not (np.isfinite(self.length) and np.isfinite(self.width)):
             raise ValueError(f"obstacle {self.id}: size must be finite")
         if self.length <= 0 or self.width <= 0:
-            raise ValueError(f"obstacle {self.id}: size must be positive, got "
-                             f"{self.length} x {self.width} m")
+            raise ValueError(
+                f"obstacle {self.id}: size must be positive, got {self.length} x {self.width} m"
+            )
         if self.footprints is not None and len(self.footprints) != st.shape[0]:
             raise ValueError(f"obstacle {self.id}: one footprint per state expected")
         object.__setattr__(self, "states", st)

@@ -1,0 +1,107 @@
+"""The perception half of the method as one library call.
+
+    observer = Observer(road, reference_path)            # once
+    obs = observer.observe(ego_state, detected_obstacles)  # every planning step
+
+`observe` is a pure function of its inputs (the observer only holds the map, the
+reference path and memoised map look-ups).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .phantoms import PhantomConfig, RouteCache, predict
+from .route import ReferencePath
+from .sensor import BoundaryView, SensorConfig, SensorModel, Visibility
+from .spawn import LaneSamples, SpawnConfig, SpawnPoints, find_spawn_points
+from .types import EgoState, ObstacleSet, PhantomPredictions
+from .world import RoadMap
+
+
+@dataclass(frozen=True)
+class OcclusionConfig:
+    """Configuration of the perception stages."""
+
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    spawn: SpawnConfig = field(default_factory=SpawnConfig)
+    phantoms: PhantomConfig = field(default_factory=PhantomConfig)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One step's perception: visible/occluded areas, spawn points, phantom predictions,
+    the ego's Frenet position (s, d) and stage timings in ms."""
+
+    visibility: Visibility
+    spawn: SpawnPoints
+    predictions: PhantomPredictions
+    ego_s: float
+    ego_d: float
+    timings: dict[str, float]
+
+
+class Observer:
+    """Built once from road map and reference path; `observe` per step."""
+
+    def __init__(
+        self, road: RoadMap, ref: ReferencePath, config: OcclusionConfig | None = None
+    ) -> None:
+        self.road = road
+        self.ref = ref
+        self.config = config or OcclusionConfig()
+        self.sensor = SensorModel(road, self.config.sensor)
+        self.lanes = LaneSamples.of(road)
+        self.routes = RouteCache(road)
+
+    def observe(
+        self,
+        ego: EgoState,
+        obstacles: ObstacleSet,
+        boundary: BoundaryView | None = None,
+    ) -> Observation:
+        """Visible and occluded areas with `obstacles` (what the ego has detected) as
+        occluders, spawn points and phantom predictions for the ego pose.
+
+        `boundary` reuses a boundary view already computed for this pose.
+        """
+        cfg = self.config
+        t0 = time.perf_counter()
+        origin = ego.xy
+        vis = self.sensor.view(origin, ego.heading, obstacles, boundary=boundary)
+        t1 = time.perf_counter()
+        s, d, _ = self.ref.to_frenet(origin)
+        sp = find_spawn_points(
+            self.road,
+            self.ref,
+            self.lanes,
+            origin,
+            float(s),
+            vis,
+            obstacles,
+            cfg.spawn,
+            cfg.phantoms.agents,
+        )
+        t2 = time.perf_counter()
+        preds = predict(sp, cfg.phantoms, self.routes)
+        t3 = time.perf_counter()
+        timings = {
+            "sensor": (t1 - t0) * 1e3,
+            "spawn": (t2 - t1) * 1e3,
+            "phantoms": (t3 - t2) * 1e3,
+        }
+        return Observation(vis, sp, preds, float(s), float(d), timings)
+
+    def detect(
+        self, ego: EgoState, ground_truth: ObstacleSet
+    ) -> tuple[Visibility, BoundaryView, np.ndarray]:
+        """Which ground-truth obstacles the sensor sees from the ego pose: the full
+        visibility with every obstacle occluding, the boundary view (reusable by
+        `observe`), and a (K,) mask of detected obstacles."""
+        bv = self.sensor.boundary_view(ego.xy, ego.heading)
+        vis = self.sensor.view(ego.xy, ego.heading, ground_truth, boundary=bv)
+        mask = np.isin(ground_truth.ids, np.asarray(vis.detected, dtype=np.int64))
+        return vis, bv, mask
