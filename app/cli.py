@@ -1,0 +1,132 @@
+"""The `occluscope` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return v
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port {text!r} is not an integer") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} is outside 0..65535")
+    return v
+
+
+def _jobs(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError("--jobs must be at least 1")
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="occluscope",
+        description="Occlusion-aware trajectory safety: blind spots, phantom agents, "
+        "criticality metrics, closed-loop runs and a browser inspector.",
+    )
+    from importlib.metadata import version
+
+    ap.add_argument("--version", action="version", version=f"occluscope {version('occluscope')}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    sub.add_parser("scenarios", help="list the bundled scenarios")
+
+    thr_help = ("occlusion limit NAME=VALUE; maxima: harm, risk, cp, btn; minima: ttc, wttc, "
+                "ttce, dce (repeatable)")
+    r = sub.add_parser("run", help="run one closed-loop simulation and print a summary")
+    r.add_argument("scenario", metavar="SCENARIO", help="bundled name or CommonRoad XML path")
+    r.add_argument("--threshold", "-t", action="append", metavar="NAME=VALUE", help=thr_help)
+    r.add_argument("--no-occlusion", action="store_true",
+                   help="turn the occlusion module off (baseline planner)")
+    r.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    r.add_argument("--json", metavar="PATH", help="write the run summary as JSON")
+    r.add_argument("--record", metavar="PATH.rrd", help="write a Rerun recording")
+    r.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
+
+    s = sub.add_parser("sweep", help="baseline plus threshold settings, in parallel, as a table")
+    s.add_argument("scenario", nargs="+", metavar="SCENARIO")
+    s.add_argument("--threshold", "-t", action="append", metavar="NAME=V1,V2,...",
+                   help="each value is its own run (repeatable)")
+    s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
+    s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    s.add_argument("--json", metavar="PATH")
+    s.add_argument("--recordings", metavar="DIR", help="write a .rrd for every failed run")
+    s.add_argument("--record-all", action="store_true", help="with --recordings: every run")
+    s.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
+
+    v = sub.add_parser("serve", help="open the browser inspector")
+    v.add_argument("scenario", nargs="?", default="left-turn-cyclist", metavar="SCENARIO")
+    v.add_argument("--scenario-dir", metavar="DIR", help="also offer the XML files of DIR")
+    v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--port", type=_port, default=8080)
+
+    b = sub.add_parser("bench", help="measure every stage against the paper's figures")
+    b.add_argument("--quick", action="store_true", help="a short run (well under a minute)")
+    b.add_argument("--json", metavar="PATH")
+
+    g = sub.add_parser("generate", help="regenerate the bundled scenario files")
+    g.add_argument("--out", metavar="DIR", help="output folder (default: the package's)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    from .common import UserError, fail
+
+    try:
+        if args.command == "scenarios":
+            from occluscope import scenarios
+
+            for name, text in scenarios.BUNDLED.items():
+                mark = "" if scenarios.path_of(name).is_file() else "  (file missing)"
+                print(f"{name:30} {text}{mark}")
+            return 0
+        if args.command == "run":
+            from .runs import cmd_run
+
+            return cmd_run(args)
+        if args.command == "sweep":
+            from .runs import cmd_sweep
+
+            return cmd_sweep(args)
+        if args.command == "serve":
+            from .server import cmd_serve
+
+            return cmd_serve(args)
+        if args.command == "bench":
+            from .bench import cmd_bench
+
+            return cmd_bench(args)
+        if args.command == "generate":
+            from occluscope.scenarios.generate import main as gen
+
+            return gen(["--out", args.out] if args.out else [])
+    except UserError as e:
+        return fail(str(e))
+    except KeyboardInterrupt:
+        return fail("interrupted", 130)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""Shared edges of the app: finding scenarios, atomic writes, one-line errors."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from occluscope import scenarios as bundled
+from occluscope.core.world import World
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed as one line, exit code 2."""
+
+
+def scenario_path(name: str, scenario_dir: Path | None = None) -> Path:
+    """A bundled scenario name, a name in `scenario_dir`, or a path to an XML file."""
+    if name in bundled.BUNDLED:
+        p = bundled.path_of(name)
+        if not p.is_file():
+            raise UserError(f"bundled scenario {name!r} is missing its file {p}; "
+                            "regenerate with: python -m occluscope.scenarios.generate")
+        return p
+    if scenario_dir is not None:
+        cand = scenario_dir / (name if name.endswith(".xml") else f"{name}.xml")
+        if cand.is_file():
+            return cand
+    p = Path(name)
+    if p.suffix.lower() == ".xml" or p.exists() or os.sep in name:
+        if not p.exists():
+            raise UserError(f"{name}: no such file")
+        if p.is_dir():
+            raise UserError(f"{name}: is a directory, not a CommonRoad XML file")
+        return p
+    known = ", ".join(bundled.names())
+    raise UserError(f"unknown scenario {name!r}: not a bundled name ({known}) nor a file")
+
+
+def load_scenario(name: str, scenario_dir: Path | None = None) -> World:
+    from occluscope.core.scenario import ScenarioError, load_world
+
+    path = scenario_path(name, scenario_dir)
+    try:
+        world = load_world(path)
+    except ScenarioError as e:
+        raise UserError(str(e)) from e
+    if name in bundled.BUNDLED:
+        from dataclasses import replace
+
+        world = replace(world, scenario_id=name)
+    return world
+
+
+def check_writable(path: Path, what: str = "output") -> Path:
+    """Fail early, before any work, if `path` cannot be written."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise UserError(f"{what} {path}: is a directory")
+    if not parent.exists():
+        raise UserError(f"{what} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise UserError(f"{what} {path}: folder {parent} is not writable")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise UserError(f"{what} {path}: file is not writable")
+    return path
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write via a temporary file in the same folder and rename: never a partial file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def fail(msg: str, code: int = 2) -> int:
+    print(f"occluscope: error: {msg}", file=sys.stderr)
+    return code
+
+
+class Progress:
+    """A one-line text progress bar on stderr (silent when stderr is not a terminal,
+    except for the final line)."""
+
+    def __init__(self, total: int, label: str, stream=None) -> None:
+        self.total = max(total, 1)
+        self.label = label
+        self.done = 0
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+
+    def advance(self, n: int = 1, note: str = "") -> None:
+        self.done += n
+        if self.tty:
+            width = 30
+            fill = int(width * self.done / self.total)
+            bar = "#" * fill + "-" * (width - fill)
+            self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {note[:40]:40}")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+        self.stream.write(f"{self.label}: {self.done}/{self.total} done\n")
+        self.stream.flush()

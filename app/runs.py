@@ -1,0 +1,189 @@
+"""`occluscope run` and `occluscope sweep`: closed-loop runs from the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from occluscope.core import report
+from occluscope.core.assess import ThresholdError, Thresholds
+from occluscope.core.simulation import Run, SimConfig, SimulationError, simulate
+
+from .common import Progress, UserError, atomic_write_text, check_writable, load_scenario
+
+
+def parse_thresholds(items: list[str] | None) -> Thresholds:
+    try:
+        return Thresholds.parse(items or [])
+    except ThresholdError as e:
+        raise UserError(str(e)) from e
+
+
+def sim_config(thresholds: Thresholds, occlusion: bool = True,
+               max_time: float | None = None) -> SimConfig:
+    try:
+        return SimConfig(thresholds=thresholds, occlusion=occlusion, max_time=max_time)
+    except ValueError as e:
+        raise UserError(str(e)) from e
+
+
+def format_run(run: Run, name: str) -> str:
+    lim = ", ".join(f"{k}={v:g}" for k, v in run.config.thresholds.enabled().items()) or "none"
+    lines = [
+        f"scenario     {name}",
+        f"limits       {lim}{'' if run.config.occlusion else ' (occlusion module off)'}",
+        f"outcome      {run.outcome}"
+        + (f" at step {run.collision_step} with obstacle {run.collision_with}"
+           if run.collision else ""),
+        f"steps        {len(run.frames)} ({len(run.frames) * run.world.dt:.1f} s)",
+        f"min velocity {run.min_velocity:.3f} m/s",
+        f"time to goal {run.time_to_goal:.1f} s" if run.time_to_goal is not None
+        else "time to goal -",
+        f"fallbacks    {sum(f.fallback for f in run.frames)} steps",
+    ]
+    t = report.timing_summary(run)
+    if "step" in t:
+        lines.append(f"step time    median {t['step']['median']:.2f} ms, max {t['step']['max']:.2f} ms")
+    return "\n".join(lines)
+
+
+def cmd_run(args) -> int:
+    thresholds = parse_thresholds(args.threshold)
+    cfg = sim_config(thresholds, not args.no_occlusion, args.max_time)
+    json_path = check_writable(Path(args.json), "JSON output") if args.json else None
+    rec_path = check_writable(Path(args.record), "recording") if args.record else None
+    world = load_scenario(args.scenario, Path(args.scenario_dir) if args.scenario_dir else None)
+    try:
+        run = simulate(world, cfg)
+    except SimulationError as e:
+        raise UserError(str(e)) from e
+    print(format_run(run, world.scenario_id))
+    if json_path:
+        atomic_write_text(json_path, json.dumps(report.summary(run), indent=1))
+        print(f"json         {json_path}")
+    if rec_path:
+        from .record import write_recording
+
+        write_recording(run, rec_path)
+        print(f"recording    {rec_path}")
+    return 1 if run.collision else 0
+
+
+@dataclass(frozen=True)
+class Setting:
+    scenario: str
+    thresholds: dict[str, float]
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={v:g}" for k, v in self.thresholds.items()) or "baseline"
+
+    @property
+    def slug(self) -> str:
+        return "_".join(f"{k}{v:g}" for k, v in self.thresholds.items()) or "baseline"
+
+
+def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Setting]:
+    """The baseline plus one run per threshold value, for every scenario."""
+    per_metric: list[tuple[str, float]] = []
+    for item in items or []:
+        if "=" not in item:
+            raise UserError(f"threshold {item!r}: expected NAME=V1,V2,...")
+        name, _, values = item.partition("=")
+        for v in values.split(","):
+            t = parse_thresholds([f"{name.strip()}={v.strip()}"])
+            per_metric.extend(t.enabled().items())
+    out = []
+    for sc in scenarios:
+        out.append(Setting(sc, {}))
+        out.extend(Setting(sc, {n: v}) for n, v in per_metric)
+    return out
+
+
+def _run_one(setting: Setting, scenario_dir: str | None, max_time: float | None,
+             rec_dir: str | None, record_all: bool) -> dict:
+    world = load_scenario(setting.scenario, Path(scenario_dir) if scenario_dir else None)
+    thresholds = Thresholds.from_mapping(setting.thresholds)
+    cfg = SimConfig(thresholds=thresholds, max_time=max_time)
+    run = simulate(world, cfg)
+    row = report.brief(run)
+    row["scenario"] = setting.scenario
+    row["setting"] = setting.label
+    failed = run.outcome != "goal_reached" or any(f.fallback for f in run.frames) or any(
+        not (f.valid & f.feasible & f.collision_free).any() for f in run.frames)
+    if rec_dir and (record_all or failed):
+        from .record import write_recording
+
+        name = Path(setting.scenario).stem
+        path = Path(rec_dir) / f"{name}__{setting.slug}.rrd"
+        write_recording(run, path)
+        row["recording"] = str(path)
+    return row
+
+
+def format_table(rows: list[dict]) -> str:
+    head = ("scenario", "setting", "min v [m/s]", "collision", "goal reached", "time to goal [s]")
+    body = []
+    for r in rows:
+        ttg = r["time_to_goal"]
+        body.append((
+            str(r["scenario"]), r["setting"], f"{r['min_velocity']:.3f}",
+            "yes" if r["collision"] else "no", "yes" if r["goal_reached"] else "no",
+            f"{ttg:.1f}" if isinstance(ttg, (int, float)) else "-",
+        ))
+    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h)
+              for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:{w}}}" for w in widths)
+    lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
+    lines += [fmt.format(*b) for b in body]
+    return "\n".join(lines)
+
+
+def cmd_sweep(args) -> int:
+    settings = sweep_settings(args.scenario, args.threshold)
+    json_path = check_writable(Path(args.json), "JSON output") if args.json else None
+    if args.recordings:
+        rd = Path(args.recordings)
+        if rd.exists() and not rd.is_dir():
+            raise UserError(f"recordings folder {rd}: exists and is not a folder")
+        rd.mkdir(parents=True, exist_ok=True)
+        if not os.access(rd, os.W_OK):
+            raise UserError(f"recordings folder {rd}: not writable")
+    for sc in dict.fromkeys(args.scenario):  # fail fast on a bad scenario
+        load_scenario(sc, Path(args.scenario_dir) if args.scenario_dir else None)
+    jobs = args.jobs or min(len(settings), os.cpu_count() or 1)
+    if jobs < 1:
+        raise UserError(f"--jobs must be at least 1, got {jobs}")
+    rows: list[dict | None] = [None] * len(settings)
+    bar = Progress(len(settings), "sweep")
+    work = (args.scenario_dir, args.max_time, args.recordings, args.record_all)
+    if jobs == 1:
+        for i, s in enumerate(settings):
+            rows[i] = _run_one(s, *work)
+            bar.advance(note=f"{s.scenario} {s.label}")
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            futs = {ex.submit(_run_one, s, *work): i for i, s in enumerate(settings)}
+            for fut in as_completed(futs):
+                i = futs[fut]
+                rows[i] = fut.result()
+                bar.advance(note=f"{settings[i].scenario} {settings[i].label}")
+    bar.close()
+    done = [r for r in rows if r is not None]
+    print(format_table(done))
+    if json_path:
+        atomic_write_text(json_path, json.dumps({"runs": done}, indent=1))
+        print(f"json: {json_path}")
+    return 0
+
+
+def run_or_error(fn, args) -> int:
+    try:
+        return fn(args)
+    except (UserError, ThresholdError) as e:
+        from .common import fail
+
+        return fail(str(e))

@@ -1,0 +1,99 @@
+"""Plain-data summaries of runs (for JSON output and tables); no I/O here."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .simulation import Run
+
+
+def _num(v: float | None) -> float | None | str:
+    """JSON-safe number: inf as the string "inf", NaN as None."""
+    if v is None:
+        return None
+    v = float(v)
+    if math.isnan(v):
+        return None
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return round(v, 6)
+
+
+def timing_summary(run: Run) -> dict[str, dict[str, float]]:
+    """Per stage: median and max in ms over the run's steps."""
+    stages: dict[str, list[float]] = {}
+    for f in run.frames:
+        for k, v in f.timings.items():
+            stages.setdefault(k, []).append(v)
+    return {
+        k: {"median": round(float(np.median(v)), 4), "max": round(float(np.max(v)), 4)}
+        for k, v in stages.items()
+    }
+
+
+def per_step(run: Run) -> list[dict[str, Any]]:
+    out = []
+    for f in run.frames:
+        vis = f.visibility
+        out.append({
+            "step": f.step,
+            "time": _num(f.time),
+            "x": _num(f.ego.x),
+            "y": _num(f.ego.y),
+            "s": _num(f.ego_s),
+            "v": _num(f.ego.v),
+            "a": _num(f.ego.a),
+            "n_candidates": int(f.candidates.n),
+            "n_feasible": int(np.count_nonzero(f.feasible)),
+            "n_valid": int(np.count_nonzero(f.feasible & f.collision_free & f.valid)),
+            "n_spawn_points": int(f.spawn.n),
+            "n_phantoms": int(len(set(f.predictions.agent.tolist()))),
+            "visible_area": _num(vis.visible.area),
+            "occluded_area": _num(vis.occluded_obstacles.area + vis.occluded_boundary.area),
+            "fallback": bool(f.fallback),
+            "detected": list(f.detected),
+            "chosen_metrics": {k: _num(v) for k, v in f.chosen_metrics().items()},
+            "events": list(f.events),
+        })
+    return out
+
+
+def summary(run: Run, scenario: str | None = None, *, steps: bool = True) -> dict[str, Any]:
+    """The JSON document of `occluscope run`."""
+    d: dict[str, Any] = {
+        "scenario": scenario or run.world.scenario_id,
+        "source": run.world.source,
+        "thresholds": run.config.thresholds.enabled(),
+        "occlusion": bool(run.config.occlusion),
+        "dt": run.world.dt,
+        "steps": len(run.frames),
+        "outcome": run.outcome,
+        "collision": run.collision,
+        "collision_step": run.collision_step,
+        "collision_with": run.collision_with,
+        "goal_reached": run.goal_reached,
+        "min_velocity": _num(run.min_velocity),
+        "time_to_goal": _num(run.time_to_goal),
+        "fallback_steps": int(sum(f.fallback for f in run.frames)),
+        "timing_ms": timing_summary(run),
+    }
+    if steps:
+        d["per_step"] = per_step(run)
+    return d
+
+
+def brief(run: Run) -> dict[str, Any]:
+    """The per-run object of a sweep."""
+    return {
+        "scenario": run.world.scenario_id,
+        "thresholds": run.config.thresholds.enabled(),
+        "occlusion": bool(run.config.occlusion),
+        "outcome": run.outcome,
+        "collision": run.collision,
+        "goal_reached": run.goal_reached,
+        "min_velocity": _num(run.min_velocity),
+        "time_to_goal": _num(run.time_to_goal),
+    }

@@ -1,0 +1,278 @@
+"""Generate the bundled scenarios: the paper's four situations, each with and without the
+hidden road user, written as CommonRoad 2020a XML.
+
+    python -m occluscope.scenarios.generate [--out DIR]
+
+Each scenario is built from a few named parameters (speeds, positions, timings) in
+`SPECS`, so variants are one edit away. Right-hand traffic; lanes 3.5 m wide.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from occluscope.core import roads
+from occluscope.core.types import AgentType
+from occluscope.core.world import Goal, Obstacle, PlanningProblem, RoadMap, World
+
+from . import DIR
+
+LANE = 3.5
+BOX = 5.25  # half size of the intersection box: right turns of 3.5 m, left turns of 7 m
+ARM = 60.0
+DT = 0.1
+
+
+# ---------------------------------------------------------------------------------------
+# Road networks
+
+
+def intersection() -> RoadMap:
+    """A four-way intersection at the origin, one lane per direction on each arm.
+
+    Ids: arms 1 (south, northbound in), 2 (south, southbound out), 3 (north, northbound
+    out), 4 (north, southbound in), 5 (east, eastbound out), 6 (east, westbound in),
+    7 (west, eastbound in), 8 (west, westbound out); connectors 11..22 inside the box.
+    """
+    h = LANE / 2
+    e, n, w, s = 0.0, np.pi / 2, np.pi, -np.pi / 2
+    L: dict[int, object] = {}
+    L[1] = roads.make_lanelet(1, roads.straight((h, -BOX - ARM), n, ARM), LANE)
+    L[2] = roads.make_lanelet(2, roads.straight((-h, -BOX), s, ARM), LANE)
+    L[3] = roads.make_lanelet(3, roads.straight((h, BOX), n, ARM), LANE)
+    L[4] = roads.make_lanelet(4, roads.straight((-h, BOX + ARM), s, ARM), LANE)
+    L[5] = roads.make_lanelet(5, roads.straight((BOX, -h), e, ARM), LANE)
+    L[6] = roads.make_lanelet(6, roads.straight((BOX + ARM, h), w, ARM), LANE)
+    L[7] = roads.make_lanelet(7, roads.straight((-BOX - ARM, -h), e, ARM), LANE)
+    L[8] = roads.make_lanelet(8, roads.straight((-BOX, h), w, ARM), LANE)
+    small, big = BOX - h, BOX + h
+    conn = {
+        # from south (heading north at (h, -BOX))
+        11: ((1, 3), roads.straight((h, -BOX), n, 2 * BOX, 0.5)),
+        12: ((1, 5), roads.arc((h, -BOX), n, small, -np.pi / 2)),
+        13: ((1, 8), roads.arc((h, -BOX), n, big, np.pi / 2)),
+        # from north (heading south at (-h, BOX))
+        14: ((4, 2), roads.straight((-h, BOX), s, 2 * BOX, 0.5)),
+        15: ((4, 8), roads.arc((-h, BOX), s, small, -np.pi / 2)),
+        16: ((4, 5), roads.arc((-h, BOX), s, big, np.pi / 2)),
+        # from east (heading west at (BOX, h))
+        17: ((6, 8), roads.straight((BOX, h), w, 2 * BOX, 0.5)),
+        18: ((6, 3), roads.arc((BOX, h), w, small, -np.pi / 2)),
+        19: ((6, 2), roads.arc((BOX, h), w, big, np.pi / 2)),
+        # from west (heading east at (-BOX, -h))
+        20: ((7, 5), roads.straight((-BOX, -h), e, 2 * BOX, 0.5)),
+        21: ((7, 2), roads.arc((-BOX, -h), e, small, -np.pi / 2)),
+        22: ((7, 3), roads.arc((-BOX, -h), e, big, np.pi / 2)),
+    }
+    links = []
+    for cid, ((a, b), c) in conn.items():
+        L[cid] = roads.make_lanelet(cid, c, LANE, types=("urban", "intersection"))
+        links += [(a, cid), (cid, b)]
+    roads.connect(L, links)
+    return roads.road_map(L)
+
+
+def parked_street(length: float = 160.0) -> RoadMap:
+    """A straight street along +x: driving lane 1 (eastbound, y = 0), oncoming lane 2
+    (westbound, y = 3.5) and a parking lane 3 on the right (y = -3.0, 2.5 m wide)."""
+    L = {
+        1: roads.make_lanelet(1, roads.straight((0.0, 0.0), 0.0, length, 2.0), LANE),
+        2: roads.make_lanelet(2, roads.straight((length, LANE), np.pi, length, 2.0), LANE),
+        3: roads.make_lanelet(3, roads.straight((0.0, -3.0), 0.0, length, 2.0), 2.5,
+                              types=("urban", "parking")),
+    }
+    return roads.road_map(L)
+
+
+# ---------------------------------------------------------------------------------------
+# Obstacles
+
+
+def along(polyline: np.ndarray, s0: float, speeds: np.ndarray) -> np.ndarray:
+    """(K, 5) states moving along a polyline from arc length s0 with per-step speeds
+    (K,), integrated with DT; beyond the end the polyline's last direction continues."""
+    seg = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    s_pl = np.concatenate([[0.0], np.cumsum(seg)])
+    st = s0 + np.concatenate([[0.0], np.cumsum((speeds[:-1] + speeds[1:]) / 2 * DT)])
+    hseg = np.unwrap(np.arctan2(np.diff(polyline[:, 1]), np.diff(polyline[:, 0])))
+    sc = np.clip(st, 0, s_pl[-1])
+    x = np.interp(sc, s_pl, polyline[:, 0]) + (st - sc) * np.cos(hseg[-1])
+    y = np.interp(sc, s_pl, polyline[:, 1]) + (st - sc) * np.sin(hseg[-1])
+    h = np.interp(sc, (s_pl[:-1] + s_pl[1:]) / 2, hseg)
+    a = np.gradient(speeds, DT)
+    return np.column_stack([x, y, (h + np.pi) % (2 * np.pi) - np.pi, speeds, a])
+
+
+def route_line(road: RoadMap, ids: list[int]) -> np.ndarray:
+    pts = [road.lanelets[ids[0]].center] + [road.lanelets[i].center[1:] for i in ids[1:]]
+    return np.vstack(pts)
+
+
+def mover(oid, kind, role, length, width, states) -> Obstacle:
+    return Obstacle(oid, kind, role, False, length, width, 0, states)
+
+
+def parked(oid: int, x: float, y: float, heading: float = 0.0) -> Obstacle:
+    return Obstacle(oid, AgentType.STATIC, "parkedVehicle", True, 4.5, 1.8, 0,
+                    np.array([[x, y, heading, 0.0, 0.0]]))
+
+
+# ---------------------------------------------------------------------------------------
+# Scenario specifications
+
+
+@dataclass(frozen=True)
+class Spec:
+    """The parameters of one scenario family (times in s, speeds in m/s, distances in m)."""
+
+    ego_start: float  # distance of the ego before the intersection box / along the street
+    ego_speed: float
+    duration: float  # goal time window end
+    hidden_speed: float
+    hidden_start: float  # arc length of the hidden road user on its route at t = 0
+    hidden_delay: float  # the hidden road user waits this long before it moves
+    occluder_speed: float
+    occluder_start: float
+
+
+SPECS: dict[str, Spec] = {
+    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 5.0, 29.0, 0.0, 6.0, 40.0),
+    "left-turn-truck": Spec(45.0, 7.6, 20.0, 5.0, 62.0, 0.0, 7.0, 55.0),
+    "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 1.4, 0.0, 3.2, 0.0, 0.0),
+    "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 1.4, 0.0, 4.0, 0.0, 0.0),
+}
+
+
+def _problem(road: RoadMap, start_xy, heading, v, goal_poly, duration) -> PlanningProblem:
+    return PlanningProblem(
+        id=1,
+        x=float(start_xy[0]),
+        y=float(start_xy[1]),
+        heading=float(heading),
+        v=float(v),
+        time=0.0,
+        goal=Goal(area=goal_poly, time=(0.0, duration)),
+    )
+
+
+def _steps(duration: float) -> int:
+    return int(round(duration / DT)) + 1
+
+
+def _waiting(speed: float, delay: float, k: int) -> np.ndarray:
+    t = np.arange(k) * DT
+    return np.where(t < delay, 0.0, speed)
+
+
+def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
+    """Ego from the south turns left (west). A car on the west arm drives east through the
+    intersection; a cyclist rides close behind it, hidden from the ego by the car, and
+    crosses the ego's turning path."""
+    road = intersection()
+    k = _steps(spec.duration)
+    line = route_line(road, [7, 20, 5])
+    car = mover(101, AgentType.CAR, "car", 4.5, 1.8,
+                along(line, spec.occluder_start, np.full(k, spec.occluder_speed)))
+    obstacles = [car]
+    if hidden:
+        bike = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
+    goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
+    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
+                    spec.duration)
+    return World("left-turn-cyclist", "", DT, road, tuple(obstacles), prob)
+
+
+def left_turn_truck(spec: Spec, hidden: bool) -> World:
+    """Ego from the south turns left (west). An oncoming truck drives south straight
+    through the intersection; a cyclist follows it in its lane, hidden by the truck, and
+    crosses the ego's turning path."""
+    road = intersection()
+    k = _steps(spec.duration)
+    line = route_line(road, [4, 14, 2])
+    truck = mover(101, AgentType.TRUCK, "truck", 9.0, 2.5,
+                  along(line, spec.occluder_start - 20, np.full(k, spec.occluder_speed)))
+    obstacles = [truck]
+    if hidden:
+        bike = along(line, spec.hidden_start - 40, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
+    goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
+    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
+                    spec.duration)
+    return World("left-turn-truck", "", DT, road, tuple(obstacles), prob)
+
+
+def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
+    """Ego from the south turns right (east) around the building corner; a pedestrian
+    crosses the east arm just past the corner, hidden by the corner until it steps out."""
+    road = intersection()
+    k = _steps(spec.duration)
+    obstacles: list[Obstacle] = []
+    if hidden:
+        # Starts on the south sidewalk of the east arm and walks north across it.
+        line = np.array([[BOX + 5.0, -LANE - 1.5], [BOX + 5.0, LANE + 3.0]])
+        ped = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
+    goal = shapely.box(BOX + 30, -LANE, BOX + 40, 0.0)
+    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
+                    spec.duration)
+    return World("right-turn-pedestrian", "", DT, road, tuple(obstacles), prob)
+
+
+def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
+    """A street lined with parked cars on the right; a pedestrian waits in a gap between
+    two of them and steps out across the street."""
+    road = parked_street()
+    k = _steps(spec.duration)
+    xs = [30.0, 36.0, 42.0, 48.0, 57.0, 63.0, 69.0, 75.0, 81.0]
+    obstacles: list[Obstacle] = [parked(301 + i, x, -3.0) for i, x in enumerate(xs)]
+    if hidden:
+        line = np.array([[52.5, -3.2], [52.5, 6.0]])
+        ped = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
+    goal = shapely.box(120.0, -LANE / 2, 130.0, LANE / 2)
+    prob = _problem(road, (spec.ego_start, 0.0), 0.0, spec.ego_speed, goal, spec.duration)
+    return World("parked-cars-pedestrian", "", DT, road, tuple(obstacles), prob)
+
+
+BUILDERS = {
+    "left-turn-cyclist": left_turn_cyclist,
+    "left-turn-truck": left_turn_truck,
+    "right-turn-pedestrian": right_turn_pedestrian,
+    "parked-cars-pedestrian": parked_cars_pedestrian,
+}
+
+
+def build(name: str, spec: Spec | None = None) -> World:
+    """The World of a bundled scenario name (with or without the `-clear` suffix)."""
+    clear = name.endswith("-clear")
+    base = name[: -len("-clear")] if clear else name
+    if base not in BUILDERS:
+        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(sorted(BUILDERS))}")
+    world = BUILDERS[base](spec or SPECS[base], not clear)
+    return replace(world, scenario_id=name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=DIR, help="output folder (default: the package's)")
+    args = ap.parse_args(argv)
+    from occluscope.core.scenario import write_world
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    for base in BUILDERS:
+        for name in (base, base + "-clear"):
+            path = args.out / f"{name}.xml"
+            write_world(build(name), path)
+            print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
