@@ -145,8 +145,11 @@ class SensorModel:
         if in_range.is_empty:
             return BoundaryView(o, heading, EMPTY, EMPTY, EMPTY)
         star = self._visibility_polygon(o, heading)
-        visible = shapely.intersection(in_range, star)
-        visible = _polygonal(visible)
+        if self.road.drivable.covers(shapely.Point(o)):
+            # Rays stop at road edges and at the range: the star lies inside in_range.
+            visible = star
+        else:
+            visible = _polygonal(shapely.intersection(in_range, star))
         occluded = _polygonal(shapely.difference(in_range, visible))
         return BoundaryView(o, heading, in_range, visible, occluded)
 
@@ -182,7 +185,9 @@ class SensorModel:
             verts = np.vstack([verts, cross_pts[okw]])
         va = np.arctan2(verts[:, 1] - o[1], verts[:, 0] - o[0])
         arc_ang = _arc_angles(heading, cfg.fov, cfg.arc_step)
-        ang = np.concatenate([va - eps, va, va + eps, arc_ang])
+        # Just beside each vertex, not through it: a ray through a corner seen edge-on
+        # would make a zero-width spike (an invalid polygon).
+        ang = np.concatenate([va - eps, va + eps, arc_ang])
         full = cfg.fov >= 360
         if not full:
             half = np.radians(cfg.fov) / 2
@@ -190,9 +195,10 @@ class SensorModel:
             ang = ang[np.abs(rel) <= half]
             ang = np.concatenate([ang, [heading - half, heading + half]])
             ang = heading + ((ang - heading + np.pi) % (2 * np.pi) - np.pi)
-        ang = np.unique(ang)
+        ang = np.unique((ang - heading + np.pi) % (2 * np.pi) - np.pi) + heading
         d = np.column_stack([np.cos(ang), np.sin(ang)])
         t = np.full(len(ang), r)
+        hit_edge = np.full(len(ang), -1)
         if len(e):
             ab = b - a
             ao = a - o
@@ -202,8 +208,21 @@ class SensorModel:
                 w = (ao[None, :, 0] * d[:, None, 1] - ao[None, :, 1] * d[:, None, 0]) / den
             hit = (np.abs(den) > 1e-12) & (tt > 1e-7) & (w >= -1e-9) & (w <= 1 + 1e-9)
             tt = np.where(hit, tt, np.inf)
-            t = np.minimum(t, tt.min(axis=1))
+            j = np.argmin(tt, axis=1)
+            tj = tt[np.arange(len(ang)), j]
+            inner = tj < r
+            t = np.where(inner, tj, r)
+            hit_edge = np.where(inner, j, -1)
         pts = o + d * t[:, None]
+        # Rays landing on the same wall as both neighbours add only collinear points.
+        same = (
+            (hit_edge >= 0)
+            & (hit_edge == np.roll(hit_edge, 1))
+            & (hit_edge == np.roll(hit_edge, -1))
+        )
+        if not full:
+            same[[0, -1]] = False
+        pts = pts[~same]
         if not full:
             pts = np.vstack([o, pts])
         poly = shapely.Polygon(pts)
