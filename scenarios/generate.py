@@ -151,7 +151,7 @@ SPECS: dict[str, Spec] = {
 
 def _problem(road: RoadMap, start_xy, heading, v, goal_poly, duration) -> PlanningProblem:
     return PlanningProblem(
-        id=1,
+        id=1000,  # ids are unique across lanelets, obstacles and problems
         x=float(start_xy[0]),
         y=float(start_xy[1]),
         heading=float(heading),
