@@ -1,0 +1,199 @@
+"""Rerun recordings of runs: every run replayable offline and shareable (issue 6).
+
+    check_recording_path(path)          # before the run: a clear UserError if unwritable
+    write_recording(run, path) -> Path  # atomic: temporary file in the folder, then rename
+    recording_bytes(run) -> bytes       # the same recording in memory (save buttons)
+
+A recording holds what the inspector shows, from the same layer functions, under the same
+names: the road and reference path (static), every per-step layer on the timelines `step`
+and `sim_time`, scalar plots under "plots/...", an event log under "events", metadata
+under "meta" and a default blueprint (top-down 3D view, time series, event log).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import tempfile
+import uuid
+from importlib import metadata as _md
+from pathlib import Path
+from typing import Any
+
+import rerun as rr
+import rerun.blueprint as rrb
+from occluscope.app.common import UserError, check_writable
+from occluscope.core.simulation import Run
+from occluscope.layers import all_frame_drawables, rerun_sink, static_drawables
+from occluscope.layers.plots import event_kind, step_scalars
+
+APP_ID = "occluscope"
+PLOT_GROUPS = ("motion", "counts", "metrics", "timings", "area")
+EVENT_LEVELS = {
+    "collision": "ERROR",
+    "fallback": "WARN",
+    "detected": "INFO",
+    "goal_reached": "INFO",
+    "time_limit": "INFO",
+    "other": "DEBUG",
+}
+
+
+def version() -> str:
+    try:
+        return _md.version("occluscope")
+    except _md.PackageNotFoundError:
+        return "unknown"
+
+
+def check_recording_path(path: str | os.PathLike) -> Path:
+    """Fail before any work if a recording cannot be written to `path`."""
+    p = Path(path)
+    if p.suffix.lower() != ".rrd":
+        raise UserError(f"recording {p}: the file name must end in .rrd")
+    return check_writable(p, "recording")
+
+
+def run_metadata(run: Run) -> dict[str, Any]:
+    th = run.config.thresholds
+    enabled = th.enabled() if hasattr(th, "enabled") else {}
+    return {
+        "scenario": run.world.scenario_id,
+        "source": str(run.world.source),
+        "thresholds": {k: float(v) for k, v in dict(enabled).items()},
+        "occlusion": bool(run.config.occlusion),
+        "dt": float(run.world.dt),
+        "steps": len(run.frames),
+        "outcome": run.outcome,
+        "occluscope_version": version(),
+        "rerun_version": rr.__version__,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
+
+
+def _metadata_markdown(meta: dict[str, Any]) -> str:
+    th = meta["thresholds"]
+    limits = ", ".join(f"{k} = {v:g}" for k, v in th.items()) if th else "none"
+    return "\n".join(
+        [
+            f"# {meta['scenario']}",
+            "",
+            f"- outcome: **{meta['outcome']}** after {meta['steps']} steps (dt {meta['dt']:g} s)",
+            f"- thresholds: {limits}",
+            f"- occlusion module: {'on' if meta['occlusion'] else 'off'}",
+            f"- source: `{meta['source']}`",
+            f"- occluscope {meta['occluscope_version']}, rerun {meta['rerun_version']}",
+            f"- recorded {meta['date']}",
+        ]
+    )
+
+
+def blueprint(run: Run) -> rrb.Blueprint:
+    """Top-down 3D view of the world, time-series plots beside it, the event log below."""
+    xmin, ymin, xmax, ymax = run.world.road.bounds
+    cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
+    h = max(xmax - xmin, ymax - ymin, 10.0) * 1.1
+    world = rrb.Spatial3DView(
+        name="world",
+        origin="/",
+        contents=["+ /**", "- /plots/**", "- /events", "- /meta"],
+        eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital,
+            position=(cx, cy, h),
+            look_target=(cx, cy, 0.0),
+            eye_up=(0.0, 1.0, 0.0),
+        ),
+        line_grid=rrb.LineGrid3D(visible=False),
+    )
+    plots = [rrb.TimeSeriesView(name=g, origin=f"/plots/{g}") for g in PLOT_GROUPS]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                world, rrb.TextLogView(name="events", origin="/events"), row_shares=[4, 1]
+            ),
+            rrb.Vertical(*plots),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=False,
+    )
+
+
+def log_run(rec: rr.RecordingStream, run: Run) -> None:
+    """Everything about a run into a recording stream."""
+    meta = run_metadata(run)
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(
+        "meta", rr.TextDocument(_metadata_markdown(meta), media_type="text/markdown"), static=True
+    )
+    rec.log(
+        "meta",
+        rr.AnyValues(**{k: (v if not isinstance(v, dict) else str(v)) for k, v in meta.items()}),
+        static=True,
+    )
+    rerun_sink.log_drawables(rec, static_drawables(run), static=True)
+    series: set[str] = set()
+    previous: set[str] = set()
+    for f in run.frames:
+        rec.set_time("step", sequence=int(f.step))
+        rec.set_time("sim_time", duration=float(f.time))
+        paths = set(rerun_sink.log_drawables(rec, all_frame_drawables(f, run.config)))
+        for gone in previous - paths:  # a name that vanished must not linger
+            rec.log(gone, rr.Clear(recursive=False))
+        previous = paths
+        for key, value in step_scalars(f).items():
+            if value is None or not math.isfinite(value):
+                continue  # inf / NaN (metrics that do not apply) are skipped
+            path = f"plots/{key}"
+            if path not in series:
+                series.add(path)
+                rec.log(path, rr.SeriesLines(names=key.split("/", 1)[-1]), static=True)
+            rec.log(path, rr.Scalars(value))
+        for text in f.events:
+            rec.log("events", rr.TextLog(text, level=EVENT_LEVELS[event_kind(text)]))
+
+
+def _stream(run: Run) -> rr.RecordingStream:
+    return rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
+
+
+def write_recording(run: Run, path: str | os.PathLike) -> Path:
+    """Write `run` as a .rrd file; the target path never holds a partial file."""
+    path = check_recording_path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    rec = None
+    try:
+        rec = _stream(run)
+        rec.send_recording_name(f"{run.world.scenario_id} ({run.outcome})")
+        rec.save(tmp, default_blueprint=blueprint(run))
+        log_run(rec, run)
+        rec.flush()
+        rec.disconnect()  # closes the file sink (footer written)
+        rec = None
+        os.replace(tmp, path)
+    except BaseException:
+        if rec is not None:
+            try:
+                rec.disconnect()
+            except Exception:
+                pass
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def recording_bytes(run: Run) -> bytes:
+    """The recording as .rrd bytes (for a download button)."""
+    rec = _stream(run)
+    stream = rec.binary_stream()
+    rec.send_recording_name(f"{run.world.scenario_id} ({run.outcome})")
+    rec.send_blueprint(blueprint(run), make_active=True, make_default=True)
+    log_run(rec, run)
+    data = stream.read(flush=True) or b""
+    rec.disconnect()
+    return data
