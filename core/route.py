@@ -167,8 +167,31 @@ class ReferencePath:
             d_out[i : i + chunk] = d_signed
             before = (j == 0) & (uj < 0)
             after = (j == len(ab) - 1) & (uj > 1)
-            inside[i : i + chunk] = ~(before | after) & (np.abs(d_signed) <= max_distance)
+            inside[i : i + chunk] = ~(before | after)
+        # The nearest point on the polyline is the foot of a segment's normal, but
+        # to_cartesian offsets along the normal of the heading interpolated between
+        # vertices; on a curve the two differ by d times half a segment's turn. Refine s
+        # (Newton steps on (p - c(s)) . t(s) = 0) so that the conversions invert each other.
+        m = inside
+        if np.any(m):
+            s_m, d_m = self._refine(pts[m], s_out[m])
+            s_out[m], d_out[m] = s_m, d_m
+        inside &= np.abs(d_out) <= max_distance
         return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
+
+    def _refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
+        dh = np.diff(np.unwrap(self.heading)) / np.diff(self.s)  # heading rate per segment
+        last = len(dh) - 1
+        for _ in range(iters):
+            x, y, h, _, _ = self.sample(s)
+            rx, ry = p[:, 0] - x, p[:, 1] - y
+            along = rx * np.cos(h) + ry * np.sin(h)
+            d = -rx * np.sin(h) + ry * np.cos(h)
+            k = dh[np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, last)]
+            s = np.clip(s + along / np.maximum(1.0 - k * d, 0.1), self.s[0], self.s[-1])
+        x, y, h, _, _ = self.sample(s)
+        d = -(p[:, 0] - x) * np.sin(h) + (p[:, 1] - y) * np.cos(h)
+        return s, d
 
 
 # ---------------------------------------------------------------------------------------
@@ -234,7 +257,9 @@ def plan_route(
             continue
         ll = road.lanelets[lid]
         edges = [(n, ll.length) for n in ll.successors]
-        edges += [(n, lane_change_cost) for n in (ll.left_neighbor, ll.right_neighbor) if n]
+        edges += [
+            (n, lane_change_cost) for n in (ll.left_neighbor, ll.right_neighbor) if n is not None
+        ]
         for n, w in edges:
             if n not in road.lanelets:
                 continue
