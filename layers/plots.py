@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from occluscope.core.simulation import Frame, Run
+
+if TYPE_CHECKING:
+    from occluscope.core.simulation import Frame, Run
 
 EVENT_KINDS = ("detected", "fallback", "collision", "goal_reached", "time_limit", "other")
 
