@@ -133,8 +133,8 @@ def log_run(rec: rr.RecordingStream, run: Run) -> None:
         static=True,
     )
     rerun_sink.log_drawables(rec, static_drawables(run), static=True)
-    series: set[str] = set()
     previous: set[str] = set()
+    scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
     for f in run.frames:
         rec.set_time("step", sequence=int(f.step))
         rec.set_time("sim_time", duration=float(f.time))
@@ -145,13 +145,24 @@ def log_run(rec: rr.RecordingStream, run: Run) -> None:
         for key, value in step_scalars(f).items():
             if value is None or not math.isfinite(value):
                 continue  # inf / NaN (metrics that do not apply) are skipped
-            path = f"plots/{key}"
-            if path not in series:
-                series.add(path)
-                rec.log(path, rr.SeriesLines(names=key.split("/", 1)[-1]), static=True)
-            rec.log(path, rr.Scalars(value))
+            col = scalars.setdefault(key, ([], [], []))
+            col[0].append(int(f.step))
+            col[1].append(float(f.time))
+            col[2].append(float(value))
         for text in f.events:
             rec.log("events", rr.TextLog(text, level=EVENT_LEVELS[event_kind(text)]))
+    # Scalars go in as one column per series (one call each instead of one per step).
+    for key, (steps, times, values) in scalars.items():
+        path = f"plots/{key}"
+        rec.log(path, rr.SeriesLines(names=key.split("/", 1)[-1]), static=True)
+        rec.send_columns(
+            path,
+            indexes=[
+                rr.TimeColumn("step", sequence=steps),
+                rr.TimeColumn("sim_time", duration=times),
+            ],
+            columns=rr.Scalars.columns(scalars=values),
+        )
 
 
 def _stream(run: Run) -> rr.RecordingStream:

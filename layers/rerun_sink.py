@@ -41,6 +41,15 @@ def _strips3(strips, z: float) -> list[np.ndarray]:
     return [to_3d(s, z).astype(np.float32) for s in strips if len(s) >= 2]
 
 
+def _strip_batch(strips: list[np.ndarray], z: float):
+    """Strips for LineStrips3D: one (L, K, 3) array when all have K points (rerun's fast
+    path: a single arrow conversion instead of one per strip), else a list."""
+    if strips and all(len(s) == len(strips[0]) for s in strips):
+        a = np.stack(strips).astype(np.float32)
+        return np.concatenate([a, np.full(a.shape[:2] + (1,), z, np.float32)], axis=2)
+    return [to_3d(s, z).astype(np.float32) for s in strips]
+
+
 def _yaw_quat_xyzw(yaw: np.ndarray) -> np.ndarray:
     yaw = np.asarray(yaw, dtype=float).reshape(-1)
     z = np.zeros_like(yaw)
@@ -71,14 +80,14 @@ def archetypes(d: Drawable) -> list[tuple[str, Any]]:
             )
         return out
     if isinstance(d, Lines):
-        strips = [np.asarray(s) for s in d.strips]
+        strips = [np.asarray(s, dtype=float).reshape(-1, 2) for s in d.strips]
         keep = [i for i, s in enumerate(strips) if len(s) >= 2]
         cols = color_array(d.colors, len(strips))[keep] if strips else np.zeros((0, 3))
         return [
             (
                 d.name,
                 rr.LineStrips3D(
-                    [to_3d(strips[i], d.z).astype(np.float32) for i in keep],
+                    _strip_batch([strips[i] for i in keep], d.z),
                     colors=_colors(cols, len(keep)),
                     radii=rr.Radius.ui_points(float(d.width)),
                 ),
