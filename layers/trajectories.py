@@ -33,6 +33,7 @@ CLASS_COLORS: dict[str, Color] = {
 CLASS_WIDTH = {"valid": 1.5, "invalid_occlusion": 1.2, "infeasible": 0.8, "colliding": 1.2}
 CLASS_Z = {"infeasible": 0.05, "colliding": 0.06, "invalid_occlusion": 0.065, "valid": 0.07}
 Z_CHOSEN = 0.09
+STRIDE = 2
 
 
 def classify(
@@ -54,9 +55,17 @@ def classify(
     }
 
 
-def strips_of(traj: TrajectoryBatch, index: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(T, 2) polylines of the given trajectories (non-finite tails dropped)."""
-    xy = np.stack([traj.x[index], traj.y[index]], axis=-1)
+def thin(T: int, stride: int) -> np.ndarray:
+    """Every `stride`-th time index, the last one always included."""
+    k = np.arange(0, T, max(int(stride), 1))
+    return k if k.size and k[-1] == T - 1 else np.append(k, T - 1)
+
+
+def strips_of(traj: TrajectoryBatch, index: np.ndarray, stride: int = 1) -> tuple[np.ndarray, ...]:
+    """(T, 2) polylines of the given trajectories (non-finite tails dropped), every
+    `stride`-th point (the end point kept)."""
+    k = thin(traj.steps, stride)
+    xy = np.stack([traj.x[index][:, k], traj.y[index][:, k]], axis=-1)
     finite = np.all(np.isfinite(xy), axis=2)
     if finite.all() and xy.shape[1] >= 2:
         return tuple(xy)
@@ -74,7 +83,10 @@ def trajectory_drawables(
     collision_free: np.ndarray,
     valid: np.ndarray,
     chosen: int | None,
+    stride: int = STRIDE,
 ) -> list[Drawable]:
+    """One Lines per class (every `stride`-th point: smooth polynomials lose nothing
+    visible and recordings halve) plus the chosen trajectory at full resolution."""
     masks = classify(feasible, collision_free, valid)
     out: list[Drawable] = []
     for c in CLASSES:
@@ -82,7 +94,7 @@ def trajectory_drawables(
         out.append(
             Lines(
                 f"trajectories/{c}",
-                strips_of(traj, idx),
+                strips_of(traj, idx, stride),
                 CLASS_COLORS[c],
                 width=CLASS_WIDTH[c],
                 z=CLASS_Z[c],
