@@ -413,29 +413,31 @@ class Inspector:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        gui.configure_theme(
+            control_layout="fixed",
+            control_width="large",
+            dark_mode=False,
+            show_logo=False,
+            show_share_button=False,
+        )
         self.h_status = gui.add_markdown("**Status:** starting")
         self.h_progress = gui.add_progress_bar(0.0, animated=False)
         self.h_scenario = gui.add_dropdown(
             "Scenario", tuple(self.catalog.names()), initial_value=self.scenario
         )
         self.h_scenario.on_update(lambda _: self._on_scenario())
+        self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
+        self.h_step.on_update(lambda _: self._on_step())
+        self.h_play = gui.add_button("Play")
+        self.h_play.on_click(lambda _: self.toggle_play())
+        self.h_stepper = gui.add_button_group("Step", ("◀ back", "forward ▶"))
+        self.h_stepper.on_click(lambda e: self.step_by(-1 if "back" in e.target.value else 1))
+        self.h_speed = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value=next(iter(SPEEDS)))
+        self.h_speed.on_update(lambda _: self._on_speed())
+        self.h_valid = gui.add_markdown("Valid trajectories: -")
 
-        with gui.add_folder("Playback"):
-            self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
-            self.h_step.on_update(lambda _: self._on_step())
-            self.h_play = gui.add_button("Play", icon=None)
-            self.h_play.on_click(lambda _: self.toggle_play())
-            self.h_back = gui.add_button("Step back")
-            self.h_back.on_click(lambda _: self.step_by(-1))
-            self.h_fwd = gui.add_button("Step forward")
-            self.h_fwd.on_click(lambda _: self.step_by(1))
-            self.h_speed = gui.add_dropdown(
-                "Speed", tuple(SPEEDS), initial_value=next(iter(SPEEDS))
-            )
-            self.h_speed.on_update(lambda _: self._on_speed())
-
-        with gui.add_folder("Safety assessment"):
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Limits"):
             self.h_occlusion = gui.add_checkbox("Occlusion module", True)
             self.h_occlusion.on_update(lambda _: self._on_thresholds())
             self.h_enable: dict[str, Any] = {}
@@ -443,34 +445,20 @@ class Inspector:
             for name, (lo, hi, st, init, unit) in METRIC_UI.items():
                 kind = "max" if name in MAXIMA else "min"
                 label = f"{name} {kind}" + (f" [{unit}]" if unit else "")
-                on = name in self.limits
                 val = float(self.limits.get(name, init))
-                self.h_enable[name] = gui.add_checkbox(f"Limit {name}", on)
+                self.h_enable[name] = gui.add_checkbox(f"Limit {name}", name in self.limits)
                 self.h_value[name] = gui.add_slider(label, lo, hi, st, val)
                 self.h_enable[name].on_update(lambda _: self._on_thresholds())
                 self.h_value[name].on_update(lambda _: self._on_thresholds())
-
-        with gui.add_folder("Layers"):
-            self.h_layer: dict[str, Any] = {}
-            for name in self.layer_names:
-                h = gui.add_checkbox(LAYER_LABELS.get(name, name), True)
-                h.on_update(lambda _, n=name: self._on_layer(n))
-                self.h_layer[name] = h
-            self.h_hidden = gui.add_checkbox("Hidden ground truth", True)
-            self.h_hidden.on_update(lambda _: self._on_hidden())
-
-        with gui.add_folder("Step facts"):
-            self.h_valid = gui.add_markdown("Valid trajectories: -")
+        with tabs.add_tab("Step"):
             self.h_facts = gui.add_markdown("")
-
-        with gui.add_folder("Trajectory inspector"):
+        with tabs.add_tab("Inspect"):
             self.h_pick_mode = gui.add_dropdown("Pick by", ("rank", "index"), initial_value="rank")
             self.h_pick = gui.add_number("Candidate", 0, min=0, step=1)
             self.h_pick_mode.on_update(lambda _: self._on_pick())
             self.h_pick.on_update(lambda _: self._on_pick())
             self.h_inspect = gui.add_markdown("")
-
-        with gui.add_folder("Velocity over arc length"):
+        with tabs.add_tab("Run"):
             x = np.array([0.0, 1.0])
             nan = np.full(2, np.nan)
             self.h_plot = gui.add_uplot(
@@ -479,18 +467,24 @@ class Inspector:
                 title="velocity over arc length",
                 scales={"x": {"time": False}, "y": {"auto": True}},
                 axes=({"label": "s [m]"}, {"label": "v [m/s]"}),
-                aspect=1.5,
+                aspect=1.3,
             )
             self.h_plot_note = gui.add_markdown(
                 "solid: current · dashed: previous setting · dotted: baseline (no occlusion "
                 "limits) · dots: hidden road user detected (green), collision (red), now"
             )
-
-        with gui.add_folder("Run summary"):
             self.h_summary = gui.add_markdown("")
             self.h_save = gui.add_button("Save recording")
             self.h_save.on_click(lambda _: self.save_recording())
             self.h_saved = gui.add_markdown("")
+        with tabs.add_tab("Layers"):
+            self.h_layer: dict[str, Any] = {}
+            for name in self.layer_names:
+                h = gui.add_checkbox(LAYER_LABELS.get(name, name), True)
+                h.on_update(lambda _, n=name: self._on_layer(n))
+                self.h_layer[name] = h
+            self.h_hidden = gui.add_checkbox("Hidden ground truth", True)
+            self.h_hidden.on_update(lambda _: self._on_hidden())
 
     # ----------------------------------------------------------------- callbacks
 

@@ -1,0 +1,246 @@
+"""In-process tests of the inspector: set GUI values from Python (callbacks run
+synchronously), then check the scene handles and the inspector's state."""
+
+from __future__ import annotations
+
+import re
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from occluscope.app.common import UserError
+from occluscope.app.server import Inspector, check_bind, open_server
+
+MAX_TIME = 2.5  # short closed loops keep the suite fast
+
+
+def valid_count(insp: Inspector) -> int:
+    m = re.search(r"Valid trajectories: \*\*(\d+)\*\*", insp.h_valid.content)
+    assert m, insp.h_valid.content
+    return int(m.group(1))
+
+
+def ego_xy(insp: Inspector) -> np.ndarray:
+    (h,) = insp.sink._handles["ego/body"]
+    return np.asarray(h.batched_positions)[0, :2].copy()
+
+
+@pytest.fixture(scope="module")
+def insp(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rec")
+    i = Inspector("left-turn-cyclist", port=0, max_time=MAX_TIME, out_dir=out, max_runs=4)
+    try:
+        assert i.wait_idle(180), i.h_status.content
+        yield i
+    finally:
+        i.close()
+
+
+def test_binds_localhost_and_prints_url(insp):
+    assert insp.host == "127.0.0.1"
+    assert insp.url == f"http://127.0.0.1:{insp.port}"
+    with socket.create_connection(("127.0.0.1", insp.port), timeout=2):
+        pass
+
+
+def test_busy_port_is_a_clear_error():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    port = s.getsockname()[1]
+    try:
+        with pytest.raises(UserError, match=f"port {port} .*already in use"):
+            check_bind("127.0.0.1", port)
+        with pytest.raises(UserError, match=f"port {port}"):
+            open_server("127.0.0.1", port)
+    finally:
+        s.close()
+    with pytest.raises(UserError, match="host"):
+        check_bind("no-such-host.invalid", 0)
+
+
+def test_cli_busy_port_one_line(capsys):
+    from occluscope.app.cli import main
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    try:
+        code = main(["serve", "--port", str(s.getsockname()[1])])
+    finally:
+        s.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "already in use" in err[0]
+
+
+def test_scene_has_every_layer_and_ready_status(insp):
+    names = insp.sink.names
+    for n in (
+        "road/lanelets",
+        "road/reference",
+        "visibility/visible",
+        "ego/body",
+        "trajectories/chosen",
+        "obstacles/detected",
+    ):
+        assert n in names, n
+    assert "Ready" in insp.h_status.content
+    assert insp.h_progress.value == 100.0
+    assert valid_count(insp) >= 0
+    assert "candidates" in insp.h_facts.content and "timings" in insp.h_facts.content
+    assert "current" in insp.h_summary.content and "baseline" in insp.h_summary.content
+
+
+def test_timestep_moves_ego_and_slider_range(insp):
+    n = insp._n_frames()
+    assert n > 5 and insp.h_step.max == n - 1
+    insp.h_step.value = 0
+    a = ego_xy(insp)
+    insp.h_step.value = n - 1
+    b = ego_xy(insp)
+    assert np.linalg.norm(b - a) > 1.0
+    insp.step_by(-1)
+    assert insp.step == n - 2
+    insp.h_step.value = 0
+
+
+def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp):
+    insp.set_limits({"harm": 1.0})
+    assert insp.wait_idle(120)
+    insp.h_step.value = 3
+    loose = valid_count(insp)
+    old_key = insp.shown[insp.scenario]
+    t0 = time.perf_counter()
+    insp.set_limits({"harm": 0.0, "cp": 0.0})  # re-judged synchronously on the stored table
+    strict = valid_count(insp)
+    assert strict < loose
+    assert insp.wait_idle(120)
+    took = time.perf_counter() - t0
+    new_key = insp.shown[insp.scenario]
+    assert new_key == insp.wanted_key() != old_key
+    assert insp.previous[insp.scenario] == old_key
+    assert insp.step == 3 and int(insp.h_step.value) == 3
+    assert "previous" in insp.h_summary.content
+    print(f"threshold change to new run shown: {took:.2f} s")
+
+
+def test_trajectory_inspector_by_rank_and_index(insp):
+    insp.set_limits({"harm": 0.0})
+    insp.wait_idle(120)
+    insp.h_pick_mode.value = "rank"
+    insp.h_pick.value = 0
+    text = insp.h_inspect.content
+    assert "rank 0" in text and "cost" in text and "| harm |" in text
+    insp.h_pick_mode.value = "index"
+    insp.h_pick.value = 2
+    assert "**#2**" in insp.h_inspect.content
+    assert "failed:" in insp.h_inspect.content
+    assert "trajectories/selected" in insp.sink.names
+
+
+def test_layer_and_hidden_toggles(insp):
+    insp.h_layer["visibility"].value = False
+    assert insp.sink._layers["visibility"].visible is False
+    insp.h_layer["visibility"].value = True
+    assert insp.sink._layers["visibility"].visible is True
+    insp.h_hidden.value = False
+    assert "obstacles/hidden" not in insp.sink.names
+    insp.h_hidden.value = True
+    assert "obstacles/hidden" in insp.sink.names
+
+
+def test_client_cannot_load_an_arbitrary_path(insp):
+    before = insp.scenario
+    insp.h_scenario.value = "/etc/passwd"
+    assert insp.scenario == before and insp.h_scenario.value == before
+
+
+def test_rapid_changes_from_many_threads_converge(insp):
+    errors = []
+
+    def hammer(k: int) -> None:
+        try:
+            for j in range(25):
+                insp.h_value["harm"].value = round(0.01 * ((k * 25 + j) % 90), 2)
+        except Exception as e:  # noqa: BLE001
+            errors.append(e)
+
+    insp.h_enable["harm"].value = True
+    started = insp.stats["runs_started"]
+    ts = [threading.Thread(target=hammer, args=(k,)) for k in range(8)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join(30)
+    insp.h_value["harm"].value = 0.37  # the last word
+    assert not errors
+    assert insp.wait_idle(120)
+    assert insp.limits.get("harm") == 0.37
+    assert insp.shown[insp.scenario] == insp.wanted_key()
+    assert insp.stats["runs_started"] - started < 200 / 4  # coalesced, not one per update
+    assert len(insp.runs) <= insp.max_runs
+
+
+def test_failing_run_shows_error_and_server_stays_usable(insp, monkeypatch):
+    import occluscope.core.simulation as sim
+
+    real = sim.simulate
+
+    def boom(*a, **k):
+        raise RuntimeError("boom in the loop")
+
+    monkeypatch.setattr(sim, "simulate", boom)
+    insp.set_limits({"harm": 0.123})
+    assert insp.wait_idle(30)
+    assert "Run failed" in insp.h_status.content and "boom" in insp.h_status.content
+    monkeypatch.setattr(sim, "simulate", real)
+    insp.set_limits({"harm": 0.124})
+    assert insp.wait_idle(120)
+    assert "Ready" in insp.h_status.content
+
+
+def test_save_recording(insp):
+    path = insp.save_recording()
+    assert path is not None and path.is_file() and path.suffix == ".rrd"
+    assert str(path.resolve()) in insp.h_saved.content
+
+
+def test_playback_advances(insp):
+    insp.h_step.value = 0
+    insp.h_speed.value = "8x"
+    insp.toggle_play()
+    assert insp.h_play.label == "Pause"
+    time.sleep(0.8)
+    insp.toggle_play()
+    assert insp.step >= 2
+    assert insp.h_play.label == "Play"
+
+
+def test_scenario_dir_and_switching(tmp_path):
+    from occluscope.core.scenario import write_world
+    from occluscope.scenarios.generate import build
+
+    write_world(build("parked-cars-pedestrian-clear"), tmp_path / "my-street.xml")
+    (tmp_path / "broken.xml").write_text("<not commonroad")
+    with Inspector("left-turn-cyclist", tmp_path, port=0, max_time=1.0) as insp:
+        assert "my-street" in insp.h_scenario.options
+        assert "broken" in insp.h_scenario.options
+        insp.h_scenario.value = "my-street"
+        assert insp.wait_idle(120)
+        assert insp.shown["my-street"] == insp.wanted_key()
+        insp.h_scenario.value = "broken"
+        insp.wait_idle(30)
+        assert "Error" in insp.h_status.content and "broken.xml" in insp.h_status.content
+        insp.h_scenario.value = "my-street"  # still usable
+        assert insp.wait_idle(30) and "Ready" in insp.h_status.content
+
+
+def test_close_is_prompt_during_a_run():
+    insp = Inspector("left-turn-truck", port=0, max_time=8.0)
+    time.sleep(1.0)
+    t0 = time.perf_counter()
+    insp.close()
+    assert time.perf_counter() - t0 < 10
+    assert not insp._worker.is_alive()
