@@ -60,5 +60,5 @@ def ego_drawables(
             height=0.6,
         ),
         Lines("ego/heading", (heading_marker(ego, params),), HEADING, width=3.0, z=Z_EGO + 0.62),
-        Points("ego/collision", hit, COLLISION, size=3.0, z=Z_EGO + 0.7),
+        Points("ego/collision", hit, COLLISION, size=2.0, z=Z_EGO + 0.7),
     ]
