@@ -499,6 +499,7 @@ class Inspector:
                 self.step = 0
                 self.playing = False
                 self.scenario_error.pop(name, None)
+                self._adopt_cached()
             self._wake.notify_all()
         if self.h_scenario.value != name:
             self.h_scenario.value = name
@@ -540,6 +541,7 @@ class Inspector:
         with self._lock:
             self.limits = limits
             self.occlusion = bool(self.h_occlusion.value)
+            self._adopt_cached()
             self._wake.notify_all()
         self.refresh()
 
@@ -738,14 +740,23 @@ class Inspector:
                 return
             self._store(key, run)
             self.stats["runs_done"] += 1
-            if not is_baseline:
+            if self.wanted_key() == key:
                 self.last_run_seconds = time.perf_counter() - live.started
-                old = self.shown.get(scenario)
-                if old is not None and old != key:
-                    self.previous[scenario] = old
+                self._adopt_cached()
+            elif scenario not in self.shown:
                 self.shown[scenario] = key
-            elif scenario not in self.shown and self.wanted_key() == key:
-                self.shown[scenario] = key
+
+    def _adopt_cached(self) -> None:
+        """Show the wanted run if it is already computed (remembering the one before)."""
+        want = self.wanted_key()
+        if want not in self.runs:
+            return
+        self.runs.move_to_end(want)
+        sc = want[0]
+        old = self.shown.get(sc)
+        if old is not None and old != want:
+            self.previous[sc] = old
+        self.shown[sc] = want
 
     # ----------------------------------------------------------------- playback
 
