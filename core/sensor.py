@@ -136,6 +136,8 @@ class SensorModel:
         self.config = config or SensorConfig()
         self._edges = _boundary_edges(road.drivable)
         shapely.prepare(road.drivable)
+        self._rim = road.drivable.boundary
+        shapely.prepare(self._rim)
 
     def boundary_view(self, origin: np.ndarray, heading: float) -> BoundaryView:
         cfg = self.config
@@ -145,8 +147,10 @@ class SensorModel:
         if in_range.is_empty:
             return BoundaryView(o, heading, EMPTY, EMPTY, EMPTY)
         star = self._visibility_polygon(o, heading)
-        if self.road.drivable.covers(shapely.Point(o)):
+        pt = shapely.Point(o)
+        if self.road.drivable.contains(pt) and not shapely.dwithin(self._rim, pt, 1e-6):
             # Rays stop at road edges and at the range: the star lies inside in_range.
+            # (Not from on an edge: rays leaving the road there meet no wall at all.)
             visible = star
         else:
             visible = _polygonal(shapely.intersection(in_range, star))
