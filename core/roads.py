@@ -35,7 +35,7 @@ def make_lanelet(
 ) -> Lanelet:
     """A lanelet of constant width around a centre polyline (K, 2)."""
     center = np.asarray(center, dtype=np.float64)
-    t = np.gradient(center, axis=0)
+    t = np.gradient(center, axis=0, edge_order=2 if len(center) > 2 else 1)
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     n = np.column_stack([-t[:, 1], t[:, 0]])
     left = center + n * width / 2
