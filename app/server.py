@@ -414,12 +414,9 @@ class Inspector:
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.configure_theme(
-            control_layout="fixed",
-            control_width="large",
-            dark_mode=False,
-            show_logo=False,
-            show_share_button=False,
+            control_width="large", dark_mode=False, show_logo=False, show_share_button=False
         )
+        gui.main_panel.dock_right()
         self.h_status = gui.add_markdown("**Status:** starting")
         self.h_progress = gui.add_progress_bar(0.0, animated=False)
         self.h_scenario = gui.add_dropdown(
@@ -524,7 +521,9 @@ class Inspector:
             self.playing = not self.playing
             if self.playing and self.step >= self._n_frames() - 1:
                 self.step = 0
+            playing = self.playing
             self._wake.notify_all()
+        self.h_play.label = "Pause" if playing else "Play"
         self.refresh()
 
     def _on_speed(self) -> None:
@@ -783,13 +782,13 @@ class Inspector:
 
     # ----------------------------------------------------------------- drawing
 
-    def refresh(self) -> None:
+    def refresh(self, wait: bool = False) -> None:
         """Redraw the latest state; coalesces: concurrent callers return at once and the
-        drawing thread picks their change up."""
+        drawing thread picks their change up (wait=True: block until it is drawn)."""
         while True:
             with self._lock:
                 self._dirty = True
-            if not self._render_lock.acquire(blocking=False):
+            if not self._render_lock.acquire(blocking=wait):
                 return
             try:
                 while True:
@@ -1203,7 +1202,7 @@ class Inspector:
             time.sleep(0.05)
         else:
             return False
-        self.refresh()
+        self.refresh(wait=True)
         return True
 
     def close(self) -> None:

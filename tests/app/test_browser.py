@@ -88,7 +88,7 @@ def _type_into(page, label: str, value: str) -> None:
 def served():
     from occluscope.app.server import Inspector
 
-    insp = Inspector("left-turn-cyclist", port=0, max_time=3.0, limits={"harm": 1.0})
+    insp = Inspector("left-turn-cyclist", port=0, max_time=4.5, limits={"harm": 1.0})
     try:
         assert insp.wait_idle(180), insp.h_status.content
         yield insp
@@ -116,13 +116,17 @@ def test_page_scene_threshold_and_timestep(served):
             assert green > 0.002, f"visible-area colour covers only {green:.4%} of the canvas"
 
             # A stricter threshold changes the shown count of valid trajectories.
-            _type_into(page, "Timestep", "2")
+            from test_server import critical_step
+
+            k = critical_step(insp)
+            _type_into(page, "Timestep", str(k))
             deadline = time.monotonic() + 15
-            while insp.step != 2 and time.monotonic() < deadline:
+            while insp.step != k and time.monotonic() < deadline:
                 time.sleep(0.1)
-            assert insp.step == 2
+            assert insp.step == k
             before = _valid_count(page)
-            _type_into(page, "harm max", "0")
+            _type_into(page, "cp max", "0")
+            page.get_by_label("Limit cp").check()
             deadline = time.monotonic() + 20
             after = before
             while after == before and time.monotonic() < deadline:
@@ -136,7 +140,7 @@ def test_page_scene_threshold_and_timestep(served):
             xy0 = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
             _type_into(page, "Timestep", str(max(insp._n_frames() - 1, 1)))
             deadline = time.monotonic() + 15
-            while insp.step == 2 and time.monotonic() < deadline:
+            while insp.step == k and time.monotonic() < deadline:
                 time.sleep(0.1)
             xy1 = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
             assert np.linalg.norm(xy1 - xy0) > 1.0

@@ -13,16 +13,31 @@ import pytest
 from occluscope.app.common import UserError
 from occluscope.app.server import Inspector, check_bind, open_server
 
-MAX_TIME = 2.5  # short closed loops keep the suite fast
+MAX_TIME = 4.5  # short closed loops (phantoms matter from about step 30) keep it fast
 
 
 def valid_count(insp: Inspector) -> int:
+    insp.refresh(wait=True)  # another thread may have been drawing: see the latest state
     m = re.search(r"Valid trajectories: \*\*(\d+)\*\*", insp.h_valid.content)
     assert m, insp.h_valid.content
     return int(m.group(1))
 
 
+def critical_step(insp: Inspector) -> int:
+    """A step of the shown run where the phantoms give some usable trajectory a collision
+    probability (so a strict limit rejects it)."""
+    run = insp.runs[insp.shown[insp.scenario]]
+    for f in run.frames:
+        if f.metrics is not None:
+            ok = f.feasible & f.collision_free
+            cp = f.metrics.values[ok, list(f.metrics.names).index("cp")]
+            if cp.size and np.nanmax(np.nan_to_num(cp, nan=0.0)) > 0.01:
+                return f.step
+    pytest.fail("no step with a risky usable candidate in the shown run")
+
+
 def ego_xy(insp: Inspector) -> np.ndarray:
+    insp.refresh(wait=True)
     (h,) = insp.sink._handles["ego/body"]
     return np.asarray(h.batched_positions)[0, :2].copy()
 
@@ -109,7 +124,8 @@ def test_timestep_moves_ego_and_slider_range(insp):
 def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp):
     insp.set_limits({"harm": 1.0})
     assert insp.wait_idle(120)
-    insp.h_step.value = 3
+    k = critical_step(insp)
+    insp.h_step.value = k
     loose = valid_count(insp)
     old_key = insp.shown[insp.scenario]
     t0 = time.perf_counter()
@@ -121,7 +137,7 @@ def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp):
     new_key = insp.shown[insp.scenario]
     assert new_key == insp.wanted_key() != old_key
     assert insp.previous[insp.scenario] == old_key
-    assert insp.step == 3 and int(insp.h_step.value) == 3
+    assert insp.step == k and int(insp.h_step.value) == k
     assert "previous" in insp.h_summary.content
     print(f"threshold change to new run shown: {took:.2f} s")
 
@@ -131,10 +147,12 @@ def test_trajectory_inspector_by_rank_and_index(insp):
     insp.wait_idle(120)
     insp.h_pick_mode.value = "rank"
     insp.h_pick.value = 0
+    insp.refresh(wait=True)
     text = insp.h_inspect.content
     assert "rank 0" in text and "cost" in text and "| harm |" in text
     insp.h_pick_mode.value = "index"
     insp.h_pick.value = 2
+    insp.refresh(wait=True)
     assert "**#2**" in insp.h_inspect.content
     assert "failed:" in insp.h_inspect.content
     assert "trajectories/selected" in insp.sink.names
@@ -146,8 +164,10 @@ def test_layer_and_hidden_toggles(insp):
     insp.h_layer["visibility"].value = True
     assert insp.sink._layers["visibility"].visible is True
     insp.h_hidden.value = False
+    insp.refresh(wait=True)
     assert "obstacles/hidden" not in insp.sink.names
     insp.h_hidden.value = True
+    insp.refresh(wait=True)
     assert "obstacles/hidden" in insp.sink.names
 
 
@@ -208,14 +228,15 @@ def test_save_recording(insp):
 
 
 def test_playback_advances(insp):
+    insp.h_step.value = 1
     insp.h_step.value = 0
-    insp.h_speed.value = "8x"
+    insp.h_speed.value = "2x"
     insp.toggle_play()
-    assert insp.h_play.label == "Pause"
-    time.sleep(0.8)
+    assert insp.playing and insp.h_play.label == "Pause"
+    time.sleep(0.6)
     insp.toggle_play()
-    assert insp.step >= 2
-    assert insp.h_play.label == "Play"
+    assert not insp.playing and insp.h_play.label == "Play"
+    assert 2 <= insp.step < insp._n_frames()
 
 
 def test_scenario_dir_and_switching(tmp_path):
