@@ -63,7 +63,8 @@ class SpawnConfig:
     """Where phantoms may be placed.
 
     static_range: m, static obstacles farther than this (centre distance) are ignored;
-    static_gap: m beyond an obstacle's far end where the perpendicular line is drawn;
+    static_gap: m of clearance between an obstacle's far end and the pedestrian placed
+    behind it (the perpendicular line runs through the pedestrian's centre);
     lateral_reach: m either side of the path the perpendicular lines extend;
     turn_min_ahead: m, the path must be occluded at least this far ahead of the ego;
     dynamic_range (d_max): m, moving obstacles farther than this are ignored;
@@ -254,7 +255,8 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
     for i in idx:  # a handful of visible static obstacles per step
         corners = np.asarray(shapely.get_coordinates(obs.footprints[i]))
         cs, cd, _ = ref.to_frenet(corners)
-        s_far = float(cs.max()) + cfg.static_gap + ped.length / 2
+        # The pedestrian faces across the path: along it, it is `width` wide.
+        s_far = float(cs.max()) + cfg.static_gap + ped.width / 2
         if s_far <= ego_s or s_far > ref.length:
             continue
         side = 1.0 if float(np.mean(cd)) >= 0 else -1.0
@@ -354,7 +356,6 @@ def _behind_moving(road, ref, lanes, ego_xy, vis, obs, moving, blockers, cfg, ag
     idx, dist = idx[order], dist[order]
     idx = idx[dist <= cfg.dynamic_range]
     out: list[SpawnPoints] = []
-    n_places = 0
     for i in idx:
         shadow = vis.shadow_of(int(obs.ids[i]))
         if shadow.is_empty:
@@ -366,8 +367,9 @@ def _behind_moving(road, ref, lanes, ego_xy, vis, obs, moving, blockers, cfg, ag
         # Nearest lane positions to the occluder first: the most critical hiding place.
         d_obs = np.hypot(lanes.xy[inside, 0] - obs.x[i], lanes.xy[inside, 1] - obs.y[i])
         inside = inside[np.argsort(d_obs)]
-        placed = False
         for agent in cfg.dynamic_types:
+            if len(out) >= cfg.max_dynamic:
+                return out
             p = agents[agent]
             if shadow.area < p.area:
                 continue
@@ -382,10 +384,5 @@ def _behind_moving(road, ref, lanes, ego_xy, vis, obs, moving, blockers, cfg, ag
                 out.append(
                     _one(SpawnKind.DYNAMIC, obs.ids[i], agent, qx, qy, qh, qs, qd, lanes.lanelet[q])
                 )
-                placed = True
-                break
-        if placed:
-            n_places += 1
-            if n_places >= cfg.max_dynamic:
                 break
     return out
