@@ -1153,6 +1153,13 @@ class Inspector:
         sig = tuple(d.tobytes() for d in data_t)
         if sig != self._plot_sig:
             self._plot_sig = sig
+            # uPlot cannot auto-range data with NaN gaps: give it both ranges.
+            ys = np.concatenate(data_t[1:])
+            ymax = float(np.nanmax(ys)) if np.isfinite(ys).any() else 1.0
+            self.h_plot.scales = {
+                "x": {"time": False, "auto": False, "range": (float(x[0]), float(x[-1]))},
+                "y": {"auto": False, "range": (0.0, max(1.0, math.ceil(ymax * 1.1)))},
+            }
             self.h_plot.data = data_t
 
     # ----------------------------------------------------------------- recording
