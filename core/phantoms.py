@@ -117,9 +117,7 @@ def predict(
         speed = p.speed
         if cfg.use_speed_limit and kind == AgentType.CAR and ll.speed_limit:
             speed = float(ll.speed_limit)
-        d = np.linalg.norm(ll.center - np.array([spawn.x[i], spawn.y[i]]), axis=1)
-        j = int(np.argmin(d))
-        s0 = float(ll.center_s[j])
+        s0 = _arc_position(ll.center, ll.center_s, np.array([spawn.x[i], spawn.y[i]]))
         need = s0 + speed * cfg.horizon + 1.0
         for route in routes.routes(lid, need, cfg.max_routes):
             xy, s = routes.polyline(route)
@@ -133,7 +131,8 @@ def predict(
             x[beyond] = np.nan
             y[beyond] = np.nan
             h[beyond] = np.nan
-            _append(rows, i, kind, p, x, y, h, np.full(T, speed), route)
+            v = np.where(beyond, np.nan, speed)
+            _append(rows, i, kind, p, x, y, h, v, route)
     P = len(rows["x"])
     if P == 0:
         return PhantomPredictions.empty(t)
@@ -173,6 +172,16 @@ def predict(
         occ_width=width[:, None] * ws[None],
         route=tuple(rows["route"]),
     )
+
+
+def _arc_position(c: np.ndarray, cs: np.ndarray, p: np.ndarray) -> float:
+    """Arc length along the polyline c (K, 2) (vertex arc lengths cs) of its point
+    nearest p: where the spawn point lies, not the nearest vertex."""
+    a, ab = c[:-1], np.diff(c, axis=0)
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    u = np.clip(np.einsum("ij,ij->i", p - a, ab) / ab2, 0.0, 1.0)
+    k = int(np.argmin(np.linalg.norm(a + u[:, None] * ab - p, axis=1)))
+    return float(cs[k] + u[k] * np.sqrt(ab2[k]))
 
 
 def _append(rows, i, kind, p, x, y, h, v, route) -> None:
