@@ -142,6 +142,7 @@ def test_page_scene_threshold_and_timestep(served):
             deadline = time.monotonic() + 15
             while insp.step == k and time.monotonic() < deadline:
                 time.sleep(0.1)
+            insp.refresh(wait=True)  # the drawing thread may still be on it
             xy1 = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
             assert np.linalg.norm(xy1 - xy0) > 1.0
             b = _stable_canvas(page, 20)
