@@ -50,13 +50,18 @@ def parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
 
-    thr_help = ("occlusion limit NAME=VALUE; maxima: harm, risk, cp, btn; minima: ttc, wttc, "
-                "ttce, dce (repeatable)")
+    thr_help = (
+        "occlusion limit NAME=VALUE; maxima: harm, risk, cp, btn; minima: ttc, wttc, "
+        "ttce, dce (repeatable)"
+    )
     r = sub.add_parser("run", help="run one closed-loop simulation and print a summary")
     r.add_argument("scenario", metavar="SCENARIO", help="bundled name or CommonRoad XML path")
     r.add_argument("--threshold", "-t", action="append", metavar="NAME=VALUE", help=thr_help)
-    r.add_argument("--no-occlusion", action="store_true",
-                   help="turn the occlusion module off (baseline planner)")
+    r.add_argument(
+        "--no-occlusion",
+        action="store_true",
+        help="turn the occlusion module off (baseline planner)",
+    )
     r.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
     r.add_argument("--json", metavar="PATH", help="write the run summary as JSON")
     r.add_argument("--record", metavar="PATH.rrd", help="write a Rerun recording")
@@ -64,8 +69,13 @@ def parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sweep", help="baseline plus threshold settings, in parallel, as a table")
     s.add_argument("scenario", nargs="+", metavar="SCENARIO")
-    s.add_argument("--threshold", "-t", action="append", metavar="NAME=V1,V2,...",
-                   help="each value is its own run (repeatable)")
+    s.add_argument(
+        "--threshold",
+        "-t",
+        action="append",
+        metavar="NAME=V1,V2,...",
+        help="each value is its own run (repeatable)",
+    )
     s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
     s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
     s.add_argument("--json", metavar="PATH")

@@ -20,8 +20,10 @@ def scenario_path(name: str, scenario_dir: Path | None = None) -> Path:
     if name in bundled.BUNDLED:
         p = bundled.path_of(name)
         if not p.is_file():
-            raise UserError(f"bundled scenario {name!r} is missing its file {p}; "
-                            "regenerate with: python -m occluscope.scenarios.generate")
+            raise UserError(
+                f"bundled scenario {name!r} is missing its file {p}; "
+                "regenerate with: python -m occluscope.scenarios.generate"
+            )
         return p
     if scenario_dir is not None:
         cand = scenario_dir / (name if name.endswith(".xml") else f"{name}.xml")

@@ -22,8 +22,9 @@ def parse_thresholds(items: list[str] | None) -> Thresholds:
         raise UserError(str(e)) from e
 
 
-def sim_config(thresholds: Thresholds, occlusion: bool = True,
-               max_time: float | None = None) -> SimConfig:
+def sim_config(
+    thresholds: Thresholds, occlusion: bool = True, max_time: float | None = None
+) -> SimConfig:
     try:
         return SimConfig(thresholds=thresholds, occlusion=occlusion, max_time=max_time)
     except ValueError as e:
@@ -36,17 +37,23 @@ def format_run(run: Run, name: str) -> str:
         f"scenario     {name}",
         f"limits       {lim}{'' if run.config.occlusion else ' (occlusion module off)'}",
         f"outcome      {run.outcome}"
-        + (f" at step {run.collision_step} with obstacle {run.collision_with}"
-           if run.collision else ""),
+        + (
+            f" at step {run.collision_step} with obstacle {run.collision_with}"
+            if run.collision
+            else ""
+        ),
         f"steps        {len(run.frames)} ({len(run.frames) * run.world.dt:.1f} s)",
         f"min velocity {run.min_velocity:.3f} m/s",
-        f"time to goal {run.time_to_goal:.1f} s" if run.time_to_goal is not None
+        f"time to goal {run.time_to_goal:.1f} s"
+        if run.time_to_goal is not None
         else "time to goal -",
         f"fallbacks    {sum(f.fallback for f in run.frames)} steps",
     ]
     t = report.timing_summary(run)
     if "step" in t:
-        lines.append(f"step time    median {t['step']['median']:.2f} ms, max {t['step']['max']:.2f} ms")
+        lines.append(
+            f"step time    median {t['step']['median']:.2f} ms, max {t['step']['max']:.2f} ms"
+        )
     return "\n".join(lines)
 
 
@@ -103,8 +110,13 @@ def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Settin
     return out
 
 
-def _run_one(setting: Setting, scenario_dir: str | None, max_time: float | None,
-             rec_dir: str | None, record_all: bool) -> dict:
+def _run_one(
+    setting: Setting,
+    scenario_dir: str | None,
+    max_time: float | None,
+    rec_dir: str | None,
+    record_all: bool,
+) -> dict:
     world = load_scenario(setting.scenario, Path(scenario_dir) if scenario_dir else None)
     thresholds = Thresholds.from_mapping(setting.thresholds)
     cfg = SimConfig(thresholds=thresholds, max_time=max_time)
@@ -112,8 +124,11 @@ def _run_one(setting: Setting, scenario_dir: str | None, max_time: float | None,
     row = report.brief(run)
     row["scenario"] = setting.scenario
     row["setting"] = setting.label
-    failed = run.outcome != "goal_reached" or any(f.fallback for f in run.frames) or any(
-        not (f.valid & f.feasible & f.collision_free).any() for f in run.frames)
+    failed = (
+        run.outcome != "goal_reached"
+        or any(f.fallback for f in run.frames)
+        or any(not (f.valid & f.feasible & f.collision_free).any() for f in run.frames)
+    )
     if rec_dir and (record_all or failed):
         from .record import write_recording
 
@@ -129,13 +144,19 @@ def format_table(rows: list[dict]) -> str:
     body = []
     for r in rows:
         ttg = r["time_to_goal"]
-        body.append((
-            str(r["scenario"]), r["setting"], f"{r['min_velocity']:.3f}",
-            "yes" if r["collision"] else "no", "yes" if r["goal_reached"] else "no",
-            f"{ttg:.1f}" if isinstance(ttg, (int, float)) else "-",
-        ))
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h)
-              for i, h in enumerate(head)]
+        body.append(
+            (
+                str(r["scenario"]),
+                r["setting"],
+                f"{r['min_velocity']:.3f}",
+                "yes" if r["collision"] else "no",
+                "yes" if r["goal_reached"] else "no",
+                f"{ttg:.1f}" if isinstance(ttg, (int, float)) else "-",
+            )
+        )
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
+    ]
     fmt = "  ".join(f"{{:{w}}}" for w in widths)
     lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
     lines += [fmt.format(*b) for b in body]

@@ -616,6 +616,7 @@ class Feasibility:
     accel: -max_decel <= a <= max_accel; speed: -speed_tolerance <= v <= max_speed;
     curvature: |kappa| <= max_curvature; curvature_rate: |d kappa / dt| <=
     max_curvature_rate (finite differences); yaw_rate: |v kappa| <= max_yaw_rate;
+    lat_accel: |v^2 kappa| <= max_lat_accel (so the planner slows for turns);
     finite: no NaN or inf in the states.
     """
 
@@ -624,10 +625,13 @@ class Feasibility:
     curvature: np.ndarray
     curvature_rate: np.ndarray
     yaw_rate: np.ndarray
+    lat_accel: np.ndarray
     finite: np.ndarray
     ok: np.ndarray
 
-    check_names = ("finite", "accel", "speed", "curvature", "curvature_rate", "yaw_rate")
+    check_names = (
+        "finite", "accel", "speed", "curvature", "curvature_rate", "yaw_rate", "lat_accel"
+    )
 
     def failed(self, i: int) -> tuple[str, ...]:
         """Names of the checks candidate i fails."""
@@ -654,8 +658,9 @@ def feasibility(c: Candidates | TrajectoryBatch, ego: EgoParams, cfg: PlannerCon
         krate = np.abs(np.diff(tr.kappa, axis=1)) / dt
         curvature_rate = np.all(krate <= ego.max_curvature_rate + tol, axis=1)
         yaw_rate = np.all(np.abs(v * k) <= ego.max_yaw_rate + tol, axis=1)
-    ok = finite & accel & speed & curvature & curvature_rate & yaw_rate
-    return Feasibility(accel, speed, curvature, curvature_rate, yaw_rate, finite, ok)
+        lat_accel = np.all(np.abs(v * v * k) <= ego.max_lat_accel + tol, axis=1)
+    ok = finite & accel & speed & curvature & curvature_rate & yaw_rate & lat_accel
+    return Feasibility(accel, speed, curvature, curvature_rate, yaw_rate, lat_accel, finite, ok)
 
 
 # ---------------------------------------------------------------------------------------

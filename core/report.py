@@ -38,26 +38,28 @@ def per_step(run: Run) -> list[dict[str, Any]]:
     out = []
     for f in run.frames:
         vis = f.visibility
-        out.append({
-            "step": f.step,
-            "time": _num(f.time),
-            "x": _num(f.ego.x),
-            "y": _num(f.ego.y),
-            "s": _num(f.ego_s),
-            "v": _num(f.ego.v),
-            "a": _num(f.ego.a),
-            "n_candidates": int(f.candidates.n),
-            "n_feasible": int(np.count_nonzero(f.feasible)),
-            "n_valid": int(np.count_nonzero(f.feasible & f.collision_free & f.valid)),
-            "n_spawn_points": int(f.spawn.n),
-            "n_phantoms": int(len(set(f.predictions.agent.tolist()))),
-            "visible_area": _num(vis.visible.area),
-            "occluded_area": _num(vis.occluded_obstacles.area + vis.occluded_boundary.area),
-            "fallback": bool(f.fallback),
-            "detected": list(f.detected),
-            "chosen_metrics": {k: _num(v) for k, v in f.chosen_metrics().items()},
-            "events": list(f.events),
-        })
+        out.append(
+            {
+                "step": f.step,
+                "time": _num(f.time),
+                "x": _num(f.ego.x),
+                "y": _num(f.ego.y),
+                "s": _num(f.ego_s),
+                "v": _num(f.ego.v),
+                "a": _num(f.ego.a),
+                "n_candidates": int(f.candidates.n),
+                "n_feasible": int(np.count_nonzero(f.feasible)),
+                "n_valid": int(np.count_nonzero(f.feasible & f.collision_free & f.valid)),
+                "n_spawn_points": int(f.spawn.n),
+                "n_phantoms": int(len(set(f.predictions.agent.tolist()))),
+                "visible_area": _num(vis.visible.area),
+                "occluded_area": _num(vis.occluded_obstacles.area + vis.occluded_boundary.area),
+                "fallback": bool(f.fallback),
+                "detected": list(f.detected),
+                "chosen_metrics": {k: _num(v) for k, v in f.chosen_metrics().items()},
+                "events": list(f.events),
+            }
+        )
     return out
 
 

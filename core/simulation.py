@@ -17,7 +17,7 @@ import shapely
 from . import planner as pl
 from .assess import Thresholds, Verdict, judge
 from .metrics import MetricTable, evaluate, metric_names
-from .observe import OcclusionConfig, Observer
+from .observe import Observer, OcclusionConfig
 from .route import ReferencePath, reference_path_for
 from .sensor import Visibility
 from .spawn import SpawnPoints
@@ -62,7 +62,7 @@ class Frame:
     ego knows them (detected obstacles as occluders); spawn, predictions: phantoms;
     candidates: all sampled trajectories (N, T) (plus an emergency stop if one was
     needed, flagged by `emergency`); feasible, collision_free, valid: (N,) masks
-    (valid is all True when no limits apply); infeasible_reason: (N,) short text;
+    (valid is all True when no limits apply); infeasible_reason[i]: the failed checks;
     cost: (N,); metrics/verdict: None when the occlusion module is off; chosen: index
     into candidates; fallback: no candidate passed, braking was chosen; events: text
     log lines of this step; timings: ms per stage.
@@ -82,7 +82,7 @@ class Frame:
     feasible: np.ndarray
     collision_free: np.ndarray
     valid: np.ndarray
-    infeasible_reason: tuple[str, ...]
+    infeasible_reason: Reasons
     cost: np.ndarray
     metrics: MetricTable | None
     verdict: Verdict | None
@@ -105,8 +105,9 @@ class Frame:
     def chosen_metrics(self) -> dict[str, float]:
         if self.metrics is None:
             return {}
-        return {n: float(self.metrics.values[self.chosen, j])
-                for j, n in enumerate(self.metrics.names)}
+        return {
+            n: float(self.metrics.values[self.chosen, j]) for j, n in enumerate(self.metrics.names)
+        }
 
 
 @dataclass(frozen=True)
@@ -163,12 +164,23 @@ def obstacles_at(world: World, step: int) -> ObstacleSet:
     if not ids:
         return ObstacleSet.empty()
     st = np.array(st)
-    return ObstacleSet(np.array(ids), np.array(kind), np.array(static), st[:, 0], st[:, 1],
-                       st[:, 2], st[:, 3], np.array(ln), np.array(wd), tuple(fps))
+    return ObstacleSet(
+        np.array(ids),
+        np.array(kind),
+        np.array(static),
+        st[:, 0],
+        st[:, 1],
+        st[:, 2],
+        st[:, 3],
+        np.array(ln),
+        np.array(wd),
+        tuple(fps),
+    )
 
 
-def obstacle_predictions(world: World, ids: tuple[int, ...], step: int,
-                         t: np.ndarray) -> PhantomPredictions:
+def obstacle_predictions(
+    world: World, ids: tuple[int, ...], step: int, t: np.ndarray
+) -> PhantomPredictions:
     """The detected obstacles' future over the planning horizon, from the scenario's own
     trajectories (the planner's prediction of what it sees); a small fixed uncertainty."""
     if not ids:
@@ -191,10 +203,18 @@ def obstacle_predictions(world: World, ids: tuple[int, ...], step: int,
     length = np.array([world.obstacle_by_id[i].length for i in ids])
     width = np.array([world.obstacle_by_id[i].width for i in ids])
     return PhantomPredictions(
-        t=t, agent=np.array(ids), spawn=np.full(P, -1),
+        t=t,
+        agent=np.array(ids),
+        spawn=np.full(P, -1),
         kind=np.array([int(world.obstacle_by_id[i].kind) for i in ids]),
-        length=length, width=width, x=st[..., 0], y=st[..., 1], heading=st[..., 2],
-        v=st[..., 3], cov=cov, occ_length=np.repeat(length[:, None], T, 1),
+        length=length,
+        width=width,
+        x=st[..., 0],
+        y=st[..., 1],
+        heading=st[..., 2],
+        v=st[..., 3],
+        cov=cov,
+        occ_length=np.repeat(length[:, None], T, 1),
         occ_width=np.repeat(width[:, None], T, 1),
     )
 
@@ -205,23 +225,27 @@ def desired_speed(world: World, route: list[int], cfg: SimConfig) -> float:
     g = world.problem.goal
     if g.velocity is not None and np.isfinite(g.velocity[1]) and g.velocity[1] > 0:
         return float(min(g.velocity[1], cfg.ego.max_speed))
-    limits = [world.road.lanelets[i].speed_limit for i in route
-              if world.road.lanelets[i].speed_limit]
+    limits = [
+        world.road.lanelets[i].speed_limit for i in route if world.road.lanelets[i].speed_limit
+    ]
     if limits:
         return float(min(min(limits), cfg.ego.max_speed))
     return float(min(max(world.problem.v, 10.0), cfg.ego.max_speed))
 
 
-def _goal_reached(world: World, ego: EgoState, footprint: shapely.Polygon,
-                  lanelet_ids: set[int]) -> bool:
+def _goal_reached(
+    world: World, ego: EgoState, footprint: shapely.Polygon, lanelet_ids: set[int]
+) -> bool:
     g = world.problem.goal
     if g.time is not None and ego.time < g.time[0] - 1e-9:
         return False
     if g.area is not None and not g.area.is_empty:
         return bool(g.area.contains(shapely.Point(ego.x, ego.y)))
     if lanelet_ids:
-        return any(world.road.lanelets[i].polygon.contains(shapely.Point(ego.x, ego.y))
-                   for i in lanelet_ids)
+        return any(
+            world.road.lanelets[i].polygon.contains(shapely.Point(ego.x, ego.y))
+            for i in lanelet_ids
+        )
     # Time-only goal: reached once its window opens.
     return g.time is not None
 
@@ -266,8 +290,7 @@ def simulate(
                 break
     except StopIteration as stop:
         outcome, coll_step, coll_with, final = stop.value
-    return Run(world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with,
-               final)
+    return Run(world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with, final)
 
 
 def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) -> Iterator[Frame]:
@@ -277,7 +300,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     dt = world.dt
     pcfg = cfg.planner
     if abs(pcfg.dt - dt) > 1e-9:
-        pcfg = pl.replace_dt(pcfg, dt) if hasattr(pl, "replace_dt") else _with_dt(pcfg, dt)
+        pcfg = pl.replace_dt(pcfg, dt)
     vdes = desired_speed(world, route, cfg)
     pcfg = _with(pcfg, desired_speed=vdes)
     observer = Observer(world.road, ref, cfg.perception)
@@ -287,6 +310,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     step0 = int(round(p.time / dt))
     t_end = p.time + time_limit(world, cfg)
     ever_detected: set[int] = set()
+    kappa = 0.0  # the ego's path curvature, carried from the trajectory it follows
     k = 0
     while True:
         timings: dict[str, float] = {}
@@ -307,16 +331,16 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         # Observe blind spots and phantoms (the ego knows only what it detected).
         obs = observer.observe(ego, detected, boundary=bview)
         timings.update(obs.timings)
-        preds = obs.predictions if cfg.occlusion else PhantomPredictions.empty(
-            obs.predictions.t)
+        preds = obs.predictions if cfg.occlusion else PhantomPredictions.empty(obs.predictions.t)
         # Plan.
         t0 = time.perf_counter()
-        fs = pl.frenet_state(ref, ego, _kappa(ego))
+        fs = pl.frenet_state(ref, ego, kappa)
         cand = pl.sample(ref, fs, pcfg)
         traj = cand.traj
         feas = pl.feasibility(cand, cfg.ego, pcfg)
-        obst_pred = obstacle_predictions(world, tuple(int(i) for i in detected.ids),
-                                         step0 + k, traj.t)
+        obst_pred = obstacle_predictions(
+            world, tuple(int(i) for i in detected.ids), step0 + k, traj.t
+        )
         costs = pl.costs(cand, pcfg, obst_pred, cfg.ego)
         free = pl.collision_free(cand, obst_pred, cfg.ego)
         timings["planning"] = (time.perf_counter() - t0) * 1e3
@@ -332,7 +356,9 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             verdict = judge(table, cfg.thresholds)
             valid = verdict.valid
             timings["assessment"] = (time.perf_counter() - t0) * 1e3
-        choice = pl.choose(feas.ok, costs.total, free, valid if cfg.occlusion else None)
+        choice = pl.choose(
+            feas.ok, costs.total, free, valid if cfg.occlusion else None, end_speed=cand.v_end
+        )
         emergency = False
         chosen = int(choice.index)
         if chosen < 0:
@@ -347,7 +373,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             if table is not None:
                 table = evaluate(traj, preds, cfg.ego, names)
                 verdict = judge(table, cfg.thresholds)
-            reasons = _reasons(feas) + ("emergency stop",)
+            reasons = _reasons(feas, ("emergency stop",))
         else:
             feas_ok = feas.ok
             cost_total = costs.total
@@ -356,18 +382,38 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             events.append("fallback: no valid trajectory, braking")
         timings["step"] = (time.perf_counter() - t_step) * 1e3
         frame = Frame(
-            step=k, time=ego.time, ego=ego, ego_s=obs.ego_s, ego_d=obs.ego_d, obstacles=gt,
-            detected=tuple(int(i) for i in detected.ids), visibility=obs.visibility,
-            spawn=obs.spawn, predictions=preds, candidates=traj, feasible=feas_ok,
-            collision_free=free, valid=valid, infeasible_reason=reasons, cost=cost_total,
-            metrics=table, verdict=verdict, chosen=chosen,
-            fallback=bool(choice.fallback or emergency), emergency=emergency,
-            events=tuple(events), timings=timings,
+            step=k,
+            time=ego.time,
+            ego=ego,
+            ego_s=obs.ego_s,
+            ego_d=obs.ego_d,
+            obstacles=gt,
+            detected=tuple(int(i) for i in detected.ids),
+            visibility=obs.visibility,
+            spawn=obs.spawn,
+            predictions=preds,
+            candidates=traj,
+            feasible=feas_ok,
+            collision_free=free,
+            valid=valid,
+            infeasible_reason=reasons,
+            cost=cost_total,
+            metrics=table,
+            verdict=verdict,
+            chosen=chosen,
+            fallback=bool(choice.fallback or emergency),
+            emergency=emergency,
+            events=tuple(events),
+            timings=timings,
         )
         # Move one dt along the chosen trajectory.
         nxt = EgoState(
-            float(traj.x[chosen, 1]), float(traj.y[chosen, 1]), float(traj.heading[chosen, 1]),
-            max(float(traj.v[chosen, 1]), 0.0), float(traj.a[chosen, 1]), ego.time + dt,
+            float(traj.x[chosen, 1]),
+            float(traj.y[chosen, 1]),
+            float(traj.heading[chosen, 1]),
+            max(float(traj.v[chosen, 1]), 0.0),
+            float(traj.a[chosen, 1]),
+            ego.time + dt,
         )
         # Collisions against ground truth at the new time.
         gt_next = obstacles_at(world, step0 + k + 1)
@@ -392,6 +438,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             return "time_limit", None, None, nxt
         yield frame
         ego = nxt
+        kappa = float(traj.kappa[chosen, 1])
         k += 1
 
 
@@ -407,22 +454,28 @@ def _with(cfg: pl.PlannerConfig, **kw) -> pl.PlannerConfig:
     return replace(cfg, **kw)
 
 
-def _with_dt(cfg: pl.PlannerConfig, dt: float) -> pl.PlannerConfig:
-    return _with(cfg, dt=dt)
+@dataclass(frozen=True)
+class Reasons:
+    """Why each candidate is infeasible, looked up on demand: checks maps a feasibility
+    check name to its (N,) pass mask; extra names candidates appended after sampling
+    (the emergency stop). `reasons[i]` is a comma-separated text ("" when feasible)."""
+
+    checks: dict[str, np.ndarray]
+    n: int
+    extra: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return self.n + len(self.extra)
+
+    def __getitem__(self, i: int) -> str:
+        if i >= self.n:
+            return self.extra[i - self.n]
+        return ", ".join(name for name, ok in self.checks.items() if not ok[i])
 
 
-def _kappa(ego: EgoState) -> float:
-    return 0.0
-
-
-def _reasons(feas) -> tuple[str, ...]:
-    checks = [(name, getattr(feas, name)) for name in feas.check_names] if hasattr(
-        feas, "check_names") else []
-    out = []
-    for i in range(len(feas.ok)):
-        failed = [n for n, m in checks if not m[i]]
-        out.append(", ".join(failed))
-    return tuple(out)
+def _reasons(feas, extra: tuple[str, ...] = ()) -> Reasons:
+    checks = {name: getattr(feas, name) for name in feas.check_names}
+    return Reasons(checks, len(feas.ok), extra)
 
 
 def _concat(a: TrajectoryBatch, b: TrajectoryBatch) -> TrajectoryBatch:
@@ -432,7 +485,13 @@ def _concat(a: TrajectoryBatch, b: TrajectoryBatch) -> TrajectoryBatch:
         return np.concatenate([x, y])
 
     return TrajectoryBatch(
-        t=a.t, x=cat(a.x, b.x), y=cat(a.y, b.y), heading=cat(a.heading, b.heading),
-        v=cat(a.v, b.v), a=cat(a.a, b.a), kappa=cat(a.kappa, b.kappa), s=cat(a.s, b.s),
+        t=a.t,
+        x=cat(a.x, b.x),
+        y=cat(a.y, b.y),
+        heading=cat(a.heading, b.heading),
+        v=cat(a.v, b.v),
+        a=cat(a.a, b.a),
+        kappa=cat(a.kappa, b.kappa),
+        s=cat(a.s, b.s),
         d=cat(a.d, b.d),
     )

@@ -49,7 +49,8 @@ class EgoParams:
     """Ego vehicle parameters.
 
     length, width, wheelbase in m; max_accel and max_decel (both positive) in m/s^2;
-    max_curvature in 1/m; max_curvature_rate in 1/(m s); max_yaw_rate in rad/s; max_speed in m/s.
+    max_curvature in 1/m; max_curvature_rate in 1/(m s); max_yaw_rate in rad/s; max_speed in m/s;
+    max_lat_accel (v^2 kappa) in m/s^2.
     """
 
     length: float = 4.5
@@ -61,6 +62,7 @@ class EgoParams:
     max_curvature_rate: float = 0.4
     max_yaw_rate: float = 1.2
     max_speed: float = 20.0
+    max_lat_accel: float = 5.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -73,6 +75,7 @@ class EgoParams:
             "max_curvature_rate",
             "max_yaw_rate",
             "max_speed",
+            "max_lat_accel",
         ):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
