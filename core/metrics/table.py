@@ -1,0 +1,87 @@
+"""Result table and configuration of a metric evaluation."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MetricConfig:
+    """Tunables of the evaluation.
+
+    harm_min_cp: harm of a prediction counts only if its highest per-step collision
+    probability exceeds this (reference implementation: 0.01).
+    """
+
+    harm_min_cp: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.harm_min_cp <= 1.0):
+            raise ValueError(f"harm_min_cp must be in [0, 1], got {self.harm_min_cp!r}")
+
+
+def _frozen(a: np.ndarray, dtype) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class MetricTable:
+    """Metric values of N trajectories.
+
+    names: (M,) metric names. values: (N, M) float; NaN where undefined. worst: (N, M) index
+    of the phantom prediction that produced the value, -1 if none (no conflict or
+    undefined). defined: (N, M) bool. per_step: optional (N, T) arrays for the UI, e.g.
+    "cp" (largest collision probability over predictions per step) and "risk".
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    worst: np.ndarray
+    defined: np.ndarray
+    per_step: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = tuple(self.names)
+        object.__setattr__(self, "names", names)
+        values = _frozen(self.values, np.float64)
+        if values.ndim != 2 or values.shape[1] != len(names):
+            raise ValueError(f"values: expected shape (N, {len(names)}), got {values.shape}")
+        object.__setattr__(self, "values", values)
+        for name, dtype in (("worst", np.int64), ("defined", bool)):
+            a = _frozen(getattr(self, name), dtype)
+            if a.shape != values.shape:
+                raise ValueError(f"{name}: expected shape {values.shape}, got {a.shape}")
+            object.__setattr__(self, name, a)
+        object.__setattr__(
+            self, "per_step", {k: _frozen(v, np.float64) for k, v in self.per_step.items()}
+        )
+
+    @property
+    def n(self) -> int:
+        return self.values.shape[0]
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"metric {name!r} is not in this table {self.names}") from None
+
+    def column(self, name: str) -> np.ndarray:
+        """(N,) values of one metric."""
+        return self.values[:, self.index(name)]
+
+    def worst_of(self, name: str) -> np.ndarray:
+        """(N,) prediction index behind one metric (-1 if none)."""
+        return self.worst[:, self.index(name)]
+
+    def defined_of(self, name: str) -> np.ndarray:
+        return self.defined[:, self.index(name)]
+
+    def row(self, i: int) -> dict[str, float]:
+        """Metric name -> value of trajectory i."""
+        return {name: float(v) for name, v in zip(self.names, self.values[i], strict=True)}
