@@ -1,0 +1,179 @@
+"""Trajectory safety assessment: metric values against thresholds.
+
+A trajectory is valid when every configured threshold holds. Maxima (harm, risk, cp, btn)
+pass when value <= max; minima (ttc, wttc, ttce, dce) pass when value >= min. These are the
+non-strict forms of the paper's inequalities (M < M_max), so that a maximum of 0 means "none
+at all" (e.g. cp=0 admits only trajectories without any collision probability) and a
+"no conflict" value (inf time or distance, 0 probability) always passes. Unlike the
+reference implementation every configured threshold is applied.
+
+`judge` is a pure function of a `MetricTable` and `Thresholds`: re-judging against other
+thresholds never recomputes metrics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .metrics.table import MetricTable
+
+MAXIMA = ("harm", "risk", "cp", "btn")
+MINIMA = ("ttc", "wttc", "ttce", "dce")
+PROBABILITIES = ("harm", "risk", "cp")
+NAMES = MAXIMA + MINIMA
+_OFF = ("", "none", "off", "null")
+
+
+class ThresholdError(ValueError):
+    """An invalid threshold (the message names it)."""
+
+
+def _coerce(name: str, value: object) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() in _OFF:
+            return None
+        try:
+            value = float(text)
+        except ValueError:
+            raise ThresholdError(f"threshold {name}: {value!r} is not a number") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ThresholdError(f"threshold {name}: {value!r} is not a number")
+    v = float(value)
+    kind = "maximum" if name in MAXIMA else "minimum"
+    if math.isnan(v):
+        raise ThresholdError(f"threshold {name}: the {kind} must be a number, not NaN")
+    if v < 0:
+        raise ThresholdError(f"threshold {name}: the {kind} must not be negative, got {v:g}")
+    if math.isinf(v):
+        raise ThresholdError(f"threshold {name}: the {kind} must be finite, got inf")
+    if name in PROBABILITIES and v > 1.0:
+        raise ThresholdError(f"threshold {name}: a probability cannot exceed 1, got {v:g}")
+    return v
+
+
+def _unknown(names: Iterable[str]) -> ThresholdError:
+    bad = ", ".join(repr(n) for n in names)
+    return ThresholdError(f"unknown threshold {bad}; valid: {', '.join(NAMES)}")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Metric limits; None disables one. Maxima: harm, risk, cp (probabilities, 0..1) and
+    btn; minima: ttc, wttc, ttce (s) and dce (m). Values may be given as numbers or numeric
+    strings; validation raises ThresholdError."""
+
+    harm: float | None = None
+    risk: float | None = None
+    cp: float | None = None
+    btn: float | None = None
+    ttc: float | None = None
+    wttc: float | None = None
+    ttce: float | None = None
+    dce: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in NAMES:
+            object.__setattr__(self, name, _coerce(name, getattr(self, name)))
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, float | str | None]) -> Thresholds:
+        """From {name: value}; unknown names raise ThresholdError."""
+        unknown = [k for k in mapping if k not in NAMES]
+        if unknown:
+            raise _unknown(unknown)
+        return cls(**dict(mapping))
+
+    @classmethod
+    def parse(cls, items: Iterable[str]) -> Thresholds:
+        """From CLI items like ["risk=0.01", "dce=2", "btn=off"]."""
+        values: dict[str, str] = {}
+        for item in items:
+            name, sep, value = item.partition("=")
+            name = name.strip()
+            if not sep or not name:
+                raise ThresholdError(f"threshold {item!r}: expected NAME=VALUE")
+            if name not in NAMES:
+                raise _unknown([name])
+            if name in values:
+                raise ThresholdError(f"threshold {name}: given twice")
+            values[name] = value
+        return cls(**values)
+
+    def enabled(self) -> dict[str, float]:
+        """{name: value} of the thresholds that are set."""
+        return {n: getattr(self, n) for n in NAMES if getattr(self, n) is not None}
+
+    def replace(self, **changes: float | str | None) -> Thresholds:
+        unknown = [k for k in changes if k not in NAMES]
+        if unknown:
+            raise _unknown(unknown)
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {n: getattr(self, n) for n in NAMES}
+
+    @staticmethod
+    def is_maximum(name: str) -> bool:
+        if name not in NAMES:
+            raise _unknown([name])
+        return name in MAXIMA
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """valid: (N,) every checked threshold passed. passed: (N, M) per metric, aligned with
+    names (True for unchecked metrics). checked: the enabled thresholds, in NAMES order."""
+
+    valid: np.ndarray
+    passed: np.ndarray
+    names: tuple[str, ...]
+    checked: tuple[str, ...]
+    thresholds: Thresholds = Thresholds()
+
+    def __post_init__(self) -> None:
+        for name in ("valid", "passed"):
+            a = np.array(getattr(self, name), dtype=bool)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def failed(self, i: int) -> tuple[str, ...]:
+        """Names of the thresholds trajectory i failed."""
+        row = self.passed[i]
+        return tuple(n for j, n in enumerate(self.names) if not row[j])
+
+
+def judge(table: MetricTable, thresholds: Thresholds, *, undefined_fails: bool = True) -> Verdict:
+    """Check every trajectory of the table against every enabled threshold.
+
+    An undefined value fails an enabled threshold unless undefined_fails=False. A threshold
+    whose metric is not in the table raises ThresholdError.
+    """
+    limits = thresholds.enabled()
+    missing = [n for n in limits if n not in table.names]
+    if missing:
+        raise ThresholdError(
+            f"threshold {', '.join(missing)} is set but the metric table has no such column "
+            f"(it has: {', '.join(table.names) or 'nothing'})"
+        )
+    passed = np.ones(table.values.shape, dtype=bool)
+    for name, limit in limits.items():
+        j = table.index(name)
+        v = table.values[:, j]
+        with np.errstate(invalid="ignore"):
+            ok = v <= limit if name in MAXIMA else v >= limit
+        passed[:, j] = np.where(table.defined[:, j], ok, not undefined_fails)
+    return Verdict(
+        valid=passed.all(axis=1),
+        passed=passed,
+        names=table.names,
+        checked=tuple(limits),
+        thresholds=thresholds,
+    )
