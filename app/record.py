@@ -133,15 +133,12 @@ def log_run(rec: rr.RecordingStream, run: Run) -> None:
         static=True,
     )
     rerun_sink.log_drawables(rec, static_drawables(run), static=True)
-    previous: set[str] = set()
+    drawn = rerun_sink.ColumnLog(("step", "sim_time"))
     scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
     for f in run.frames:
         rec.set_time("step", sequence=int(f.step))
         rec.set_time("sim_time", duration=float(f.time))
-        paths = set(rerun_sink.log_drawables(rec, all_frame_drawables(f, run.config)))
-        for gone in previous - paths:  # a name that vanished must not linger
-            rec.log(gone, rr.Clear(recursive=False))
-        previous = paths
+        drawn.add(f.step, f.time, all_frame_drawables(f, run.config))
         for key, value in step_scalars(f).items():
             if value is None or not math.isfinite(value):
                 continue  # inf / NaN (metrics that do not apply) are skipped
@@ -151,7 +148,10 @@ def log_run(rec: rr.RecordingStream, run: Run) -> None:
             col[2].append(float(value))
         for text in f.events:
             rec.log("events", rr.TextLog(text, level=EVENT_LEVELS[event_kind(text)]))
-    # Scalars go in as one column per series (one call each instead of one per step).
+    # Drawables and scalars go in as columns: one call per entity for the whole run
+    # instead of one per entity and step.
+    drawn.send(rec)
+    # Scalars: one column per series (one call each instead of one per step).
     for key, (steps, times, values) in scalars.items():
         path = f"plots/{key}"
         rec.log(path, rr.SeriesLines(names=key.split("/", 1)[-1]), static=True)

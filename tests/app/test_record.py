@@ -90,15 +90,15 @@ def test_failure_mid_write_leaves_no_partial_file(run, tmp_path, monkeypatch):
     target = tmp_path / "fail.rrd"
     target.write_bytes(b"previous")
     calls = {"n": 0}
-    real = record.rerun_sink.log_drawables
+    real = record.rerun_sink.ColumnLog.add
 
-    def flaky(*a, **kw):
+    def flaky(self, *a, **kw):
         calls["n"] += 1
         if calls["n"] == 3:
             raise RuntimeError("disk on fire")
-        return real(*a, **kw)
+        return real(self, *a, **kw)
 
-    monkeypatch.setattr(record.rerun_sink, "log_drawables", flaky)
+    monkeypatch.setattr(record.rerun_sink.ColumnLog, "add", flaky)
     with pytest.raises(RuntimeError, match="disk on fire"):
         record.write_recording(run, target)
     assert target.read_bytes() == b"previous"
