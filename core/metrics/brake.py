@@ -6,16 +6,20 @@ ego's heading is the trajectory's heading at point k, so at every point the pose
 planned pose. Braking with constant a from t = 0 puts the ego at arc length
 s_b(t) = v0 t - a t^2 / 2 (until standstill, then v0^2 / (2 a)).
 
-Exact scheme, vectorised: for every (trajectory, prediction, step, segment) that a
-bounding test cannot rule out, the interval of arc lengths on that segment at which the ego
-rectangle overlaps the phantom rectangle follows in closed form from the separating axis
-theorem (the projections are linear in the arc length on a segment). s_b(t) is monotone
-in a, so each arc-length interval maps to an interval of decelerations; a_req is the
-smallest a >= 0 not covered by their union (sort + cumulative max). Deceleration intervals
-are closed, so a_req is an infimum: at exactly a_req the footprints may touch.
+Exact scheme, vectorised. a_req = 0 where coasting at v0 (one pose per step) is
+contact-free. Otherwise, for each (trajectory, prediction, step) the interval of arc lengths
+at which the ego rectangle overlaps the phantom rectangle follows per path segment in
+closed form from the separating axis theorem (the projections are linear in the arc length
+on a segment; segments are pruned by bounding boxes first). s_b(t) is monotone in a, so the
+arc-length interval maps to an interval of decelerations; a_req is the smallest a >= 0 not
+covered by the union of these intervals over the steps (sort + cumulative max).
+Deceleration intervals are closed, so a_req is an infimum: at exactly a_req the footprints
+may touch.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,10 +55,10 @@ def _lookup(table: np.ndarray, origin: np.ndarray, rows: np.ndarray, q: np.ndarr
     return table[rows, j]
 
 
-def _axis(lo, hi, p0, inv_q, abs_inv_q, r):
+def _axis(lo, hi, p0, inv_q, r):
     """Narrow [lo, hi] to sigma with |p0 + sigma q| <= r (inv_q = 1/q, huge when q = 0)."""
     centre = -p0 * inv_q
-    half = r * abs_inv_q
+    half = r * np.abs(inv_q)
     np.maximum(lo, centre - half, out=lo)
     np.minimum(hi, centre + half, out=hi)
 
@@ -62,7 +66,7 @@ def _axis(lo, hi, p0, inv_q, abs_inv_q, r):
 def _inverse(q: np.ndarray) -> np.ndarray:
     """1/q with q = 0 mapped to a huge value of the same sign: the interval test then
     yields everything or nothing, as it should for a projection that does not move."""
-    return 1.0 / (q + np.copysign(1e-300, q))
+    return 1.0 / (q + np.copysign(np.finfo(q.dtype).tiny * 1e8, q))
 
 
 def _decel(s: np.ndarray, v0: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -90,58 +94,45 @@ def _segment_of(starts: np.ndarray, q: np.ndarray, side: str) -> np.ndarray:
     return np.clip(idx, 0, k - 1)
 
 
-def _touches(al: Aligned, gx, gy, gc, gs, a: float, b: float) -> np.ndarray:
-    """(N, P, T) contact of ego poses (N, T) with the nominal phantom footprints."""
-    dx = al.px[None] - gx[:, None]
-    dy = al.py[None] - gy[:, None]
-    d2 = dx * dx + dy * dy
-    pa, pb = 0.5 * al.pl, 0.5 * al.pw
-    near = ((circumradius(a, b) + circumradius(pa, pb)) ** 2)[None, :, None]
-    sure = ((min(a, b) + np.minimum(pa, pb)) ** 2)[None, :, None]
-    hit = d2 <= sure
-    idx = np.flatnonzero((d2 <= near) & ~hit)
-    if idx.size:
-        steps = al.steps
-        nn, rem = np.divmod(idx, al.p * steps)
-        pp, tt = np.divmod(rem, steps)
-        et, pt = nn * steps + tt, pp * steps + tt
-        hit.ravel()[idx] = rect_overlap(
-            dx.ravel()[idx],
-            dy.ravel()[idx],
-            gc.ravel()[et],
-            gs.ravel()[et],
-            a,
-            b,
-            al.pc.ravel()[pt],
-            al.ps.ravel()[pt],
-            pa[pp],
-            pb[pp],
-        )
-    return hit
+@dataclass(frozen=True)
+class _Path:
+    """Per-trajectory path data: vertices (N, T+1) incl. the extension, arc lengths s at the
+    vertices, segment lengths/directions/headings (N, T), chord frame and segment boxes."""
+
+    v0: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    s: np.ndarray
+    seg: np.ndarray
+    mdx: np.ndarray
+    mdy: np.ndarray
+    ch: np.ndarray
+    sh: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    mono: np.ndarray
+    eu_max: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    w_lo: np.ndarray
+    w_hi: np.ndarray
+    table_u: np.ndarray
+    org_u: np.ndarray
+    table_s: np.ndarray
+    org_s: np.ndarray
 
 
-def required_deceleration(al: Aligned) -> np.ndarray:
-    """(N, P) smallest constant deceleration (m/s^2) from t = 0 that keeps trajectory n free
-    of contact with prediction p's nominal footprint at every step; inf if none does."""
-    n, p, steps = al.n, al.p, al.steps
-    out = np.zeros((n, p))
-    if n == 0 or p == 0:
-        return out
-    ego = al.ego
-    a, b = 0.5 * ego.length, 0.5 * ego.width
-    t = al.t
+def _path(al: Aligned, a: float, b: float) -> _Path:
+    n, steps = al.n, al.steps
     v0 = np.maximum(al.ev[:, 0], 0.0)
-
-    # path vertices (N, T+1) with the straight extension; segment k runs from vertex k to
-    # k+1 with heading al.eh[:, k]
     vx = np.empty((n, steps + 1))
     vy = np.empty((n, steps + 1))
     vx[:, :steps], vy[:, :steps] = al.ex, al.ey
     seg = np.hypot(np.diff(al.ex, axis=1), np.diff(al.ey, axis=1))
-    ext = np.maximum(v0 * t[-1] - seg.sum(axis=1), 0.0)
+    ext = np.maximum(v0 * al.t[-1] - seg.sum(axis=1), 0.0)
     vx[:, steps] = al.ex[:, -1] + ext * al.ec[:, -1]
     vy[:, steps] = al.ey[:, -1] + ext * al.es[:, -1]
-    seg = np.concatenate([seg, ext[:, None]], axis=1)  # (N, T)
+    seg = np.concatenate([seg, ext[:, None]], axis=1)
     s = np.zeros((n, steps + 1))
     np.cumsum(seg, axis=1, out=s[:, 1:])
     moving = seg > 1e-12
@@ -149,7 +140,6 @@ def required_deceleration(al: Aligned) -> np.ndarray:
     mdx = np.where(moving, np.diff(vx, axis=1) / safe, al.ec)
     mdy = np.where(moving, np.diff(vy, axis=1) / safe, al.es)
     ch, sh = al.ec, al.es
-
     # chord frame per trajectory (u along, w across); u is monotone for ordinary paths
     cx, cy = vx[:, -1] - vx[:, 0], vy[:, -1] - vy[:, 0]
     chord = np.hypot(cx, cy)
@@ -165,121 +155,179 @@ def required_deceleration(al: Aligned) -> np.ndarray:
     sphi = np.abs(sh * ux[:, None] - ch * uy[:, None])
     eu = a * cphi + b * sphi
     ew = a * sphi + b * cphi
-    u_lo = np.minimum(u[:, :-1], u[:, 1:]) - eu
-    u_hi = np.maximum(u[:, :-1], u[:, 1:]) + eu
-    w_lo = np.minimum(w[:, :-1], w[:, 1:]) - ew
-    w_hi = np.maximum(w[:, :-1], w[:, 1:]) + ew
-
-    # Coasting at v0 (a = 0): a_req = 0 exactly where this is contact-free, so only the
-    # other (trajectory, prediction) pairs need the interval computation. At an arc length
-    # that falls exactly on a vertex both adjacent segments' poses are tested.
-    coast = v0[:, None] * t[None, :]
-    k_right = _segment_of(s[:, :-1], coast, "right")
-    k_left = _segment_of(s[:, :-1], coast, "left")
-    touch = np.zeros((n, p), bool)
-    for k_seg in (k_right, k_left):
-        sigma = np.minimum(
-            coast - np.take_along_axis(s, k_seg, axis=1), np.take_along_axis(seg, k_seg, axis=1)
-        )
-        gx = np.take_along_axis(vx, k_seg, axis=1) + sigma * np.take_along_axis(mdx, k_seg, axis=1)
-        gy = np.take_along_axis(vy, k_seg, axis=1) + sigma * np.take_along_axis(mdy, k_seg, axis=1)
-        gc = np.take_along_axis(ch, k_seg, axis=1)
-        gs = np.take_along_axis(sh, k_seg, axis=1)
-        touch |= _touches(al, gx, gy, gc, gs, a, b).any(axis=2)
-        if np.array_equal(k_right, k_left):
-            break
-    if not touch.any():
-        return out
-
-    # phantoms in each chord frame, with their own box half-extents (N, P, T)
-    al_, be_ = 0.5 * al.pl[None, :, None], 0.5 * al.pw[None, :, None]
-    qx = al.px[None] - vx[:, :1, None]
-    qy = al.py[None] - vy[:, :1, None]
-    U, W = ux[:, None, None], uy[:, None, None]
-    uc = qx * U + qy * W
-    wc = qy * U - qx * W
-    cpsi = np.abs(al.pc[None] * U + al.ps[None] * W)
-    spsi = np.abs(al.ps[None] * U - al.pc[None] * W)
-    pu = al_ * cpsi + be_ * spsi
-    pw = al_ * spsi + be_ * cpsi
-    cand = (
-        (wc + pw >= w_lo.min(axis=1)[:, None, None])
-        & (wc - pw <= w_hi.max(axis=1)[:, None, None])
-        & (uc + pu >= u_lo.min(axis=1)[:, None, None])
-        & (uc - pu <= u_hi.max(axis=1)[:, None, None])
-        & al.step_ok[None]
-        & touch[:, :, None]
-    )
-    ci = np.flatnonzero(cand)
-    if ci.size == 0:
-        return out
-    cn, rem = np.divmod(ci, p * steps)
-    cpi, ctt = np.divmod(rem, steps)
-
-    # segment window per candidate from the u-range (monotone rows) and reachability
     table_u, org_u = _bin_counts(np.where(mono[:, None], u, 0.0), _BIN)
     table_s, org_s = _bin_counts(s, _BIN)
-    reach_u = eu.max(axis=1)[cn] + pu.ravel()[ci]
-    ucand = uc.ravel()[ci]
-    k_lo = np.maximum(_lookup(table_u, org_u, cn, ucand - reach_u, up=False) - 1, 0)
-    k_hi = np.minimum(_lookup(table_u, org_u, cn, ucand + reach_u, up=True) - 1, steps - 1)
-    k_lo = np.where(mono[cn], k_lo, 0)
-    k_hi = np.where(mono[cn], k_hi, steps - 1)
-    k_reach = _lookup(table_s, org_s, cn, v0[cn] * t[ctt], up=True) - 1
-    k_hi = np.minimum(k_hi, k_reach)
+    return _Path(
+        v0=v0,
+        vx=vx,
+        vy=vy,
+        s=s,
+        seg=seg,
+        mdx=mdx,
+        mdy=mdy,
+        ch=ch,
+        sh=sh,
+        ux=ux,
+        uy=uy,
+        mono=mono,
+        eu_max=eu.max(axis=1),
+        u_lo=np.minimum(u[:, :-1], u[:, 1:]) - eu,
+        u_hi=np.maximum(u[:, :-1], u[:, 1:]) + eu,
+        w_lo=np.minimum(w[:, :-1], w[:, 1:]) - ew,
+        w_hi=np.maximum(w[:, :-1], w[:, 1:]) + ew,
+        table_u=table_u,
+        org_u=org_u,
+        table_s=table_s,
+        org_s=org_s,
+    )
+
+
+def _contact(al: Aligned, rp: np.ndarray, gx, gy, gc, gs, a: float, b: float) -> np.ndarray:
+    """(R, T) contact of ego poses (R, T) with prediction rp[r]'s nominal footprint."""
+    steps = al.steps
+    pt = rp[:, None] * steps + np.arange(steps)[None, :]
+    dx = al.px.ravel()[pt] - gx
+    dy = al.py.ravel()[pt] - gy
+    d2 = dx * dx + dy * dy
+    pa, pb = 0.5 * al.pl[rp], 0.5 * al.pw[rp]
+    near = ((circumradius(a, b) + circumradius(pa, pb)) ** 2)[:, None]
+    sure = ((min(a, b) + np.minimum(pa, pb)) ** 2)[:, None]
+    hit = d2 <= sure
+    idx = np.flatnonzero((d2 <= near) & ~hit)
+    if idx.size:
+        ri = idx // steps
+        ptf = pt.ravel()[idx]
+        hit.ravel()[idx] = rect_overlap(
+            dx.ravel()[idx],
+            dy.ravel()[idx],
+            gc.ravel()[idx],
+            gs.ravel()[idx],
+            a,
+            b,
+            al.pc.ravel()[ptf],
+            al.ps.ravel()[ptf],
+            pa[ri],
+            pb[ri],
+        )
+    return hit & al.step_ok[rp]
+
+
+def _coasting(al: Aligned, path: _Path, a: float, b: float) -> np.ndarray:
+    """(N, P) True where coasting at v0 along the path touches the prediction at some
+    step (one pose per trajectory and step, shared by all predictions)."""
+    n, p, steps = al.n, al.p, al.steps
+    arc = path.v0[:, None] * al.t[None, :]
+    nk = np.arange(n)[:, None] * steps + _segment_of(path.s[:, :-1], arc, "right")
+
+    def at(x):
+        return x.ravel()[nk]
+
+    sigma = np.minimum(arc - at(path.s[:, :-1]), at(path.seg))
+    gx = at(path.vx[:, :-1]) + sigma * at(path.mdx)
+    gy = at(path.vy[:, :-1]) + sigma * at(path.mdy)
+    rows_n = np.repeat(np.arange(n), p)
+    rows_p = np.tile(np.arange(p), n)
+    hit = _contact(
+        al, rows_p, gx[rows_n], gy[rows_n], at(path.ch)[rows_n], at(path.sh)[rows_n], a, b
+    )
+    return hit.any(axis=1).reshape(n, p)
+
+
+def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
+    """Deceleration intervals of the (n, p, t) flat indices ci (sorted): arrays
+    (n, p, t, slot, a_lo, a_hi) of up to two runs of contact per step."""
+    p, steps = al.p, al.steps
+    t = al.t
+    cn, rem = np.divmod(ci, p * steps)
+    cpi, ctt = np.divmod(rem, steps)
+    pt = cpi * steps + ctt
+    ux, uy = path.ux[cn], path.uy[cn]
+    qx = al.px.ravel()[pt] - path.vx[cn, 0]
+    qy = al.py.ravel()[pt] - path.vy[cn, 0]
+    uc = qx * ux + qy * uy
+    wc = qy * ux - qx * uy
+    fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
+    cpsi = np.abs(fc * ux + fs * uy)
+    spsi = np.abs(fs * ux - fc * uy)
+    pa, pb = 0.5 * al.pl[cpi], 0.5 * al.pw[cpi]
+    pu = pa * cpsi + pb * spsi
+    pw = pa * spsi + pb * cpsi
+
+    # segment window per candidate from the u-range (monotone rows) and reachability
+    reach_u = path.eu_max[cn] + pu
+    k_lo = np.maximum(_lookup(path.table_u, path.org_u, cn, uc - reach_u, up=False) - 1, 0)
+    k_hi = np.minimum(_lookup(path.table_u, path.org_u, cn, uc + reach_u, up=True) - 1, steps - 1)
+    mono = path.mono[cn]
+    k_lo = np.where(mono, k_lo, 0)
+    k_hi = np.where(mono, k_hi, steps - 1)
+    v0t_c = path.v0[cn] * t[ctt]
+    k_hi = np.minimum(k_hi, _lookup(path.table_s, path.org_s, cn, v0t_c, up=True) - 1)
     count = np.maximum(k_hi - k_lo + 1, 0)
     total = int(count.sum())
+    empty = (np.zeros(0, np.int64),) * 4 + (np.zeros(0),) * 2
     if total == 0:
-        return out
+        return empty
     owner = np.repeat(np.arange(ci.size, dtype=np.int64), count)
-    start = np.cumsum(count) - count
-    nk = (cn * steps + k_lo)[owner] + (np.arange(total) - start[owner])
+    base = cn * steps + k_lo - (np.cumsum(count) - count)
+    nk = base[owner] + np.arange(total)
 
-    # cheap box test per (candidate, segment) before the exact intervals
-    cu, cw = ucand[owner], wc.ravel()[ci][owner]
-    bu, bw = pu.ravel()[ci][owner], pw.ravel()[ci][owner]
-    hit = (cu + bu >= u_lo.ravel()[nk]) & (cu - bu <= u_hi.ravel()[nk])
-    hit &= (cw + bw >= w_lo.ravel()[nk]) & (cw - bw <= w_hi.ravel()[nk])
+    # The per-(candidate, segment) work runs in float32 (3x faster than float64 here) in
+    # coordinates relative to each trajectory's start, i.e. within ~100 m: rounding is
+    # ~1e-5 m, far below what EPS resolves. Box tests get a 1 mm margin so that rounding
+    # never rejects a real contact.
+    f4 = np.float32
+
+    def per_nk(x: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(x, dtype=f4).ravel().take(nk)
+
+    def per_cand(x: np.ndarray) -> np.ndarray:
+        return x.astype(f4).take(owner)
+
+    cu, cw = per_cand(uc), per_cand(wc)
+    bu, bw = per_cand(pu + 1e-3), per_cand(pw + 1e-3)
+    hit = (cu + bu >= per_nk(path.u_lo)) & (cu - bu <= per_nk(path.u_hi))
+    hit &= (cw + bw >= per_nk(path.w_lo)) & (cw - bw <= per_nk(path.w_hi))
     sel = np.flatnonzero(hit)
     if sel.size == 0:
-        return out
+        return empty
     owner, nk = owner[sel], nk[sel]
-    pt = (cpi * steps + ctt)[owner]
-    pp = cpi[owner]
 
     # exact arc-length interval on each segment (separating axes, linear in sigma)
-    c_e1 = ch * mdx + sh * mdy  # motion projected on the ego axes, per (n, k)
-    c_e2 = ch * mdy - sh * mdx
-    v_e1 = vx[:, :-1] * ch + vy[:, :-1] * sh
-    v_e2 = vy[:, :-1] * ch - vx[:, :-1] * sh
-    hc, hs = ch.ravel()[nk], sh.ravel()[nk]
-    fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
-    px, py = al.px.ravel()[pt], al.py.ravel()[pt]
-    gx, gy = vx[:, :-1].ravel()[nk], vy[:, :-1].ravel()[nk]
-    mx, my = mdx.ravel()[nk], mdy.ravel()[nk]
-    pa, pb = 0.5 * al.pl[pp], 0.5 * al.pw[pp]
-    ct = hc * fc + hs * fs
-    st = np.abs(hc * fs - hs * fc)
-    ct = np.abs(ct)
-    lo = np.zeros(nk.size)
-    hi = seg.ravel()[nk].copy()
-    inv = _inverse(c_e1.ravel()[nk])
-    _axis(lo, hi, v_e1.ravel()[nk] - (px * hc + py * hs), inv, np.abs(inv), a + pa * ct + pb * st)
-    inv = _inverse(c_e2.ravel()[nk])
-    _axis(lo, hi, v_e2.ravel()[nk] - (py * hc - px * hs), inv, np.abs(inv), b + pa * st + pb * ct)
-    dx, dy = gx - px, gy - py
-    inv = _inverse(mx * fc + my * fs)
-    _axis(lo, hi, dx * fc + dy * fs, inv, np.abs(inv), pa + a * ct + b * st)
-    inv = _inverse(my * fc - mx * fs)
-    _axis(lo, hi, dy * fc - dx * fs, inv, np.abs(inv), pb + a * st + b * ct)
+    ch, sh, mdx, mdy = path.ch, path.sh, path.mdx, path.mdy
+    rx0, ry0 = path.vx[:, :-1] - path.vx[:, :1], path.vy[:, :-1] - path.vy[:, :1]
+    hc, hs = per_nk(ch), per_nk(sh)
+    gx, gy = per_nk(rx0), per_nk(ry0)
+    qx4, qy4 = per_cand(qx), per_cand(qy)
+    fc4, fs4 = per_cand(fc), per_cand(fs)
+    pa4, pb4 = per_cand(pa), per_cand(pb)
+    mx, my = per_nk(mdx), per_nk(mdy)
+    a4, b4 = f4(a), f4(b)
+    ct = np.abs(hc * fc4 + hs * fs4)
+    st = np.abs(hc * fs4 - hs * fc4)
+    lo = np.zeros(nk.size, dtype=f4)
+    seg4 = per_nk(path.seg)
+    hi = seg4.copy()
+    inv = _inverse(per_nk(ch * mdx + sh * mdy))  # motion along the ego axes
+    p0 = per_nk(rx0 * ch + ry0 * sh) - (qx4 * hc + qy4 * hs)
+    _axis(lo, hi, p0, inv, a4 + pa4 * ct + pb4 * st)
+    inv = _inverse(per_nk(ch * mdy - sh * mdx))
+    p0 = per_nk(ry0 * ch - rx0 * sh) - (qy4 * hc - qx4 * hs)
+    _axis(lo, hi, p0, inv, b4 + pa4 * st + pb4 * ct)
+    dx, dy = gx - qx4, gy - qy4
+    inv = _inverse(mx * fc4 + my * fs4)
+    _axis(lo, hi, dx * fc4 + dy * fs4, inv, pa4 + a4 * ct + b4 * st)
+    inv = _inverse(my * fc4 - mx * fs4)
+    _axis(lo, hi, dy * fc4 - dx * fs4, inv, pb4 + a4 * st + b4 * ct)
 
-    sk = s[:, :-1].ravel()[nk]
-    v0t = (v0[cn] * t[ctt])[owner]
+    sk = path.s[:, :-1].ravel().take(nk)
     s1 = sk + lo
-    s2 = np.minimum(sk + hi, v0t)
+    # pieces reaching the segment's end end exactly at the next vertex, so that float32
+    # rounding cannot open a spurious gap between adjacent pieces
+    s2 = np.maximum(sk + hi, path.s[:, 1:].ravel().take(nk) * (hi >= seg4))
+    s2 = np.minimum(s2, v0t_c.take(owner))
     keep = np.flatnonzero(s2 >= s1)
     if keep.size == 0:
-        return out
+        return empty
     s1, s2, owner = s1[keep], s2[keep], owner[keep]
 
     # merge contiguous pieces of one (n, p, t) into runs; two runs per step are kept apart
@@ -288,33 +336,75 @@ def required_deceleration(al: Aligned) -> np.ndarray:
     first = np.ones(owner.size, bool)
     first[1:] = owner[1:] != owner[:-1]
     new_run = first.copy()
-    new_run[1:] |= s1[1:] > s2[:-1] + 1e-9
+    new_run[1:] |= s1[1:] > s2[:-1] + 1e-6
     run = np.cumsum(new_run) - 1
     slot = np.minimum(run - np.maximum.accumulate(run * first), 1)
     key = owner * 2 + slot
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     r_s1 = np.minimum.reduceat(s1, starts)
     r_s2 = np.maximum.reduceat(s2, starts)
-    r_own, r_slot = owner[starts], slot[starts]
-    r_n, r_p, r_t = cn[r_own], cpi[r_own], ctt[r_own]
+    r_own = owner[starts]
 
     # arc-length interval -> deceleration interval (s_b decreases monotonically with a)
-    rv0, rt = v0[r_n], t[r_t]
+    rv0, rt = path.v0[cn[r_own]], t[ctt[r_own]]
     still = rv0 * rt <= 0.0
     a_lo = np.where(still, 0.0, _decel(r_s2, rv0, rt))
     a_hi = np.where(still, np.inf, _decel(r_s1, rv0, rt))
+    return cn[r_own], cpi[r_own], ctt[r_own], slot[starts], a_lo, a_hi
 
-    lo_d = np.full((n * p, steps * 2), np.inf)
-    hi_d = np.full((n * p, steps * 2), -np.inf)
-    row, col = r_n * p + r_p, r_t * 2 + r_slot
-    lo_d[row, col] = a_lo
-    hi_d[row, col] = a_hi
-    order = np.argsort(lo_d, axis=1)
-    lo_s = np.take_along_axis(lo_d, order, axis=1)
-    hi_s = np.take_along_axis(hi_d, order, axis=1)
-    reach = np.maximum.accumulate(hi_s, axis=1)
-    gap = lo_s[:, 1:] > reach[:, :-1]
-    j = np.where(gap.any(axis=1), np.argmax(gap, axis=1), lo_s.shape[1] - 1)
-    a_req = reach[np.arange(n * p), j]
-    a_req = np.where(lo_s[:, 0] > 0.0, 0.0, a_req)
-    return a_req.reshape(n, p)
+
+def _chain_end(lo_d: np.ndarray, hi_d: np.ndarray) -> np.ndarray:
+    """Smallest a >= 0 not covered by the closed intervals [lo_d, hi_d] (slots x rows;
+    empty slots lo = inf): intervals sorted by lower end, cumulative max of upper ends."""
+    order = np.argsort(lo_d, axis=0)
+    lo_s = np.take_along_axis(lo_d, order, axis=0)
+    hi_s = np.take_along_axis(hi_d, order, axis=0)
+    reach = np.maximum.accumulate(hi_s, axis=0)
+    gap = lo_s[1:] > reach[:-1]
+    j = np.where(gap.any(axis=0), np.argmax(gap, axis=0), lo_d.shape[0] - 1)
+    end = reach[j, np.arange(lo_d.shape[1])]
+    return np.where(lo_s[0] > 0.0, 0.0, end)
+
+
+def required_deceleration(al: Aligned) -> np.ndarray:
+    """(N, P) smallest constant deceleration (m/s^2) from t = 0 that keeps trajectory n free
+    of contact with prediction p's nominal footprint at every step; inf if none does."""
+    n, p, steps = al.n, al.p, al.steps
+    out = np.zeros((n, p))
+    if n == 0 or p == 0:
+        return out
+    a, b = 0.5 * al.ego.length, 0.5 * al.ego.width
+    path = _path(al, a, b)
+    rows = np.flatnonzero(_coasting(al, path, a, b).ravel())
+    if rows.size == 0:
+        return out
+
+    # steps of those (trajectory, prediction) rows whose phantom box meets the path's box
+    rn, rp = rows // p, rows % p
+    pt = rp[:, None] * steps + np.arange(steps)[None, :]
+    qx = al.px.ravel()[pt] - path.vx[rn, :1]
+    qy = al.py.ravel()[pt] - path.vy[rn, :1]
+    ux, uy = path.ux[rn, None], path.uy[rn, None]
+    uc, wc = qx * ux + qy * uy, qy * ux - qx * uy
+    fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
+    pa, pb = 0.5 * al.pl[rp, None], 0.5 * al.pw[rp, None]
+    cpsi, spsi = np.abs(fc * ux + fs * uy), np.abs(fs * ux - fc * uy)
+    pu, pw = pa * cpsi + pb * spsi, pa * spsi + pb * cpsi
+    near = (uc + pu >= path.u_lo.min(axis=1)[rn, None]) & (
+        uc - pu <= path.u_hi.max(axis=1)[rn, None]
+    )
+    near &= (wc + pw >= path.w_lo.min(axis=1)[rn, None]) & (
+        wc - pw <= path.w_hi.max(axis=1)[rn, None]
+    )
+    near &= al.step_ok[rp]
+    r, tt = np.nonzero(near)
+    ci = rows[r] * steps + tt  # flat (n, p, t) index, sorted
+
+    i_n, i_p, i_t, i_slot, a_lo, a_hi = _intervals(al, path, ci, a, b)
+    col = np.searchsorted(rows, i_n * p + i_p)
+    lo_d = np.full((2 * steps, rows.size), np.inf)
+    hi_d = np.full((2 * steps, rows.size), -np.inf)
+    lo_d[i_t * 2 + i_slot, col] = a_lo
+    hi_d[i_t * 2 + i_slot, col] = a_hi
+    out.ravel()[rows] = _chain_end(lo_d, hi_d)
+    return out

@@ -34,8 +34,12 @@ _B = (1.330274429, -1.821255978, 1.781477937, -0.356563782, 0.319381530)
 def ndtr(x: np.ndarray) -> np.ndarray:
     """Standard normal CDF, absolute error < 1e-7 (vectorised and branch-free; scipy's
     ufunc is several times slower outside |x| < 0.7)."""
-    x = np.asarray(x, dtype=np.float64)
-    z = np.minimum(np.abs(x), 1e10)  # keeps z * z finite
+    x = np.asarray(x)
+    if x.dtype.kind != "f":
+        x = x.astype(np.float64)
+    # beyond 12 sigma the tail is < 1e-32; clamping also keeps exp out of its slow
+    # underflow range
+    z = np.minimum(np.abs(x), 12.0)
     t = 1.0 / (1.0 + _P * z)
     poly = _B[0] * t + _B[1]
     for c in _B[2:]:
@@ -60,7 +64,8 @@ def _correction(hp, hm, kp, km, rho, nodes: int, substitute: bool) -> np.ndarray
     substitute: integrate over theta = asin(r) (smooth up to |rho| -> 1) instead of r.
     Arrays are laid out (nodes, K) so that every operation runs along K."""
     xg, wg = np.polynomial.legendre.leggauss(nodes)
-    frac = (0.5 * (1.0 + xg))[:, None]
+    wg = wg.astype(rho.dtype)
+    frac = (0.5 * (1.0 + xg)).astype(rho.dtype)[:, None]
     if substitute:
         beta = np.arcsin(rho)
         s = _sin(frac * beta)
@@ -75,7 +80,8 @@ def _correction(hp, hm, kp, km, rho, nodes: int, substitute: bool) -> np.ndarray
     q *= -0.5
     total = np.zeros_like(q)
     for h, k, sign in ((hp, kp, 1.0), (hm, kp, -1.0), (hp, km, -1.0), (hm, km, 1.0)):
-        e = np.exp(((h * h + k * k) - (2.0 * h * k) * s) * q)
+        # exp(-80) ~ 1e-35 is as good as 0 and keeps exp out of its slow subnormal range
+        e = np.exp(np.maximum(((h * h + k * k) - (2.0 * h * k) * s) * q, -80.0))
         if sign > 0:
             total += e
         else:
@@ -83,25 +89,26 @@ def _correction(hp, hm, kp, km, rho, nodes: int, substitute: bool) -> np.ndarray
     return (wg @ (total * weight)) * scale / (4.0 * math.pi)
 
 
-def rect_probability(mx, my, sxx, syy, sxy, a, b) -> np.ndarray:
+def rect_probability(mx, my, sxx, syy, sxy, a, b, dtype=np.float64) -> np.ndarray:
     """P(|X| <= a, |Y| <= b) for (X, Y) ~ N((mx, my), [[sxx, sxy], [sxy, syy]]).
 
-    Arguments broadcast to (K,). Vanishing variances are treated as the limit of a
-    shrinking Gaussian (sigma floored at 1e-12 of the scale).
+    Arguments broadcast to (K,); the result is float64. Vanishing variances are treated as
+    the limit of a shrinking Gaussian (sigma floored at 1e-12 of the scale). dtype=float32
+    is about twice as fast and good to ~1e-6 (strong correlations, |rho| > 0.9, are always
+    integrated in float64).
     """
     mx, my, sxx, syy, sxy, a, b = (
-        np.asarray(v, dtype=np.float64).ravel()
-        for v in np.broadcast_arrays(mx, my, sxx, syy, sxy, a, b)
+        np.asarray(v, dtype=dtype).ravel() for v in np.broadcast_arrays(mx, my, sxx, syy, sxy, a, b)
     )
     out = np.zeros(mx.shape)
     if mx.size == 0:
         return out
-    sx = np.sqrt(np.maximum(sxx, 0.0))
-    sy = np.sqrt(np.maximum(syy, 0.0))
-    tiny = 1e-12 * (1.0 + np.maximum(sx, sy) + np.abs(a) + np.abs(b))
+    sx = np.sqrt(np.maximum(sxx, 0))
+    sy = np.sqrt(np.maximum(syy, 0))
+    tiny = dtype(1e-12) * (1 + np.maximum(sx, sy) + np.abs(a) + np.abs(b))
     sx = np.maximum(sx, tiny)
     sy = np.maximum(sy, tiny)
-    rho = np.clip(sxy / (sx * sy), -1.0, 1.0)
+    rho = np.clip(sxy / (sx * sy), -1, 1)
     live = ~((np.abs(mx) - a > CLIP * sx) | (np.abs(my) - b > CLIP * sy))
     idx = np.flatnonzero(live)
     if idx.size == 0:
@@ -109,13 +116,16 @@ def rect_probability(mx, my, sxx, syy, sxy, a, b) -> np.ndarray:
     mx, my, sx, sy, a, b, rho = (v[idx] for v in (mx, my, sx, sy, a, b, rho))
     hp, hm = (a - mx) / sx, (-a - mx) / sx
     kp, km = (b - my) / sy, (-b - my) / sy
-    p = (ndtr(hp) - ndtr(hm)) * (ndtr(kp) - ndtr(km))
+    p = ((ndtr(hp) - ndtr(hm)) * (ndtr(kp) - ndtr(km))).astype(np.float64)
     arho = np.abs(rho)
     lower = 0.0
     for upper, nodes, substitute in _TIERS:
         sel = np.flatnonzero((arho > lower) & (arho <= upper))
         if sel.size:
-            p[sel] += _correction(hp[sel], hm[sel], kp[sel], km[sel], rho[sel], nodes, substitute)
+            args = (hp[sel], hm[sel], kp[sel], km[sel], rho[sel])
+            if substitute:  # near-singular: float64 keeps 1 - sin^2 accurate
+                args = tuple(x.astype(np.float64) for x in args)
+            p[sel] += _correction(*args, nodes, substitute)
         lower = upper
     out[idx] = p
     return np.clip(out, 0.0, 1.0)

@@ -315,6 +315,7 @@ def _cp(ctx: Context) -> CollisionProbability:
             cs * (yy - xx) + (c * c - s * s) * xy,
             ha[pi],
             hb[pi],
+            dtype=np.float32,
         )
     return CollisionProbability(cp)
 
