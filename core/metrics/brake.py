@@ -120,6 +120,7 @@ class _Path:
     org_u: np.ndarray
     table_s: np.ndarray
     org_s: np.ndarray
+    f4: dict[str, np.ndarray]  # flat (N*T,) float32 per-segment tables for the intervals
 
 
 def _path(al: Aligned, a: float, b: float) -> _Path:
@@ -157,6 +158,29 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
     ew = a * sphi + b * cphi
     table_u, org_u = _bin_counts(np.where(mono[:, None], u, 0.0), _BIN)
     table_s, org_s = _bin_counts(s, _BIN)
+    u_lo = np.minimum(u[:, :-1], u[:, 1:]) - eu
+    u_hi = np.maximum(u[:, :-1], u[:, 1:]) + eu
+    w_lo = np.minimum(w[:, :-1], w[:, 1:]) - ew
+    w_hi = np.maximum(w[:, :-1], w[:, 1:]) + ew
+    rx0, ry0 = rx[:, :-1], ry[:, :-1]
+    tables = {
+        "ch": ch,
+        "sh": sh,
+        "rx": rx0,
+        "ry": ry0,
+        "mdx": mdx,
+        "mdy": mdy,
+        "seg": seg,
+        "inv_e1": _inverse((ch * mdx + sh * mdy).astype(np.float32)),  # 1 / motion along
+        "inv_e2": _inverse((ch * mdy - sh * mdx).astype(np.float32)),  # the ego axes
+        "v_e1": rx0 * ch + ry0 * sh,  # vertex on the ego axes
+        "v_e2": ry0 * ch - rx0 * sh,
+        "u_lo": u_lo,
+        "u_hi": u_hi,
+        "w_lo": w_lo,
+        "w_hi": w_hi,
+    }
+    f4 = {k: np.ascontiguousarray(v, dtype=np.float32).ravel() for k, v in tables.items()}
     return _Path(
         v0=v0,
         vx=vx,
@@ -171,51 +195,53 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
         uy=uy,
         mono=mono,
         eu_max=eu.max(axis=1),
-        u_lo=np.minimum(u[:, :-1], u[:, 1:]) - eu,
-        u_hi=np.maximum(u[:, :-1], u[:, 1:]) + eu,
-        w_lo=np.minimum(w[:, :-1], w[:, 1:]) - ew,
-        w_hi=np.maximum(w[:, :-1], w[:, 1:]) + ew,
+        u_lo=u_lo,
+        u_hi=u_hi,
+        w_lo=w_lo,
+        w_hi=w_hi,
         table_u=table_u,
         org_u=org_u,
         table_s=table_s,
         org_s=org_s,
+        f4=f4,
     )
 
 
-def _contact(al: Aligned, rp: np.ndarray, gx, gy, gc, gs, a: float, b: float) -> np.ndarray:
-    """(R, T) contact of ego poses (R, T) with prediction rp[r]'s nominal footprint."""
-    steps = al.steps
-    pt = rp[:, None] * steps + np.arange(steps)[None, :]
-    dx = al.px.ravel()[pt] - gx
-    dy = al.py.ravel()[pt] - gy
+def _contact_grid(al: Aligned, gx, gy, gc, gs, a: float, b: float) -> np.ndarray:
+    """(N, P, T) contact of ego poses (N, T) (centre gx, gy; heading gc, gs) with the
+    nominal phantom footprints: bounding discs first, separating axes for the rest."""
+    dx = al.px[None] - gx[:, None]
+    dy = al.py[None] - gy[:, None]
     d2 = dx * dx + dy * dy
-    pa, pb = 0.5 * al.pl[rp], 0.5 * al.pw[rp]
-    near = ((circumradius(a, b) + circumradius(pa, pb)) ** 2)[:, None]
-    sure = ((min(a, b) + np.minimum(pa, pb)) ** 2)[:, None]
+    pa, pb = 0.5 * al.pl, 0.5 * al.pw
+    near = ((circumradius(a, b) + circumradius(pa, pb)) ** 2)[None, :, None]
+    sure = ((min(a, b) + np.minimum(pa, pb)) ** 2)[None, :, None]
     hit = d2 <= sure
     idx = np.flatnonzero((d2 <= near) & ~hit)
     if idx.size:
-        ri = idx // steps
-        ptf = pt.ravel()[idx]
+        steps = al.steps
+        nn, rem = np.divmod(idx, al.p * steps)
+        pp, tt = np.divmod(rem, steps)
+        et, pt = nn * steps + tt, pp * steps + tt
         hit.ravel()[idx] = rect_overlap(
             dx.ravel()[idx],
             dy.ravel()[idx],
-            gc.ravel()[idx],
-            gs.ravel()[idx],
+            gc.ravel()[et],
+            gs.ravel()[et],
             a,
             b,
-            al.pc.ravel()[ptf],
-            al.ps.ravel()[ptf],
-            pa[ri],
-            pb[ri],
+            al.pc.ravel()[pt],
+            al.ps.ravel()[pt],
+            pa[pp],
+            pb[pp],
         )
-    return hit & al.step_ok[rp]
+    return hit
 
 
 def _coasting(al: Aligned, path: _Path, a: float, b: float) -> np.ndarray:
     """(N, P) True where coasting at v0 along the path touches the prediction at some
     step (one pose per trajectory and step, shared by all predictions)."""
-    n, p, steps = al.n, al.p, al.steps
+    n, steps = al.n, al.steps
     arc = path.v0[:, None] * al.t[None, :]
     nk = np.arange(n)[:, None] * steps + _segment_of(path.s[:, :-1], arc, "right")
 
@@ -225,12 +251,7 @@ def _coasting(al: Aligned, path: _Path, a: float, b: float) -> np.ndarray:
     sigma = np.minimum(arc - at(path.s[:, :-1]), at(path.seg))
     gx = at(path.vx[:, :-1]) + sigma * at(path.mdx)
     gy = at(path.vy[:, :-1]) + sigma * at(path.mdy)
-    rows_n = np.repeat(np.arange(n), p)
-    rows_p = np.tile(np.arange(p), n)
-    hit = _contact(
-        al, rows_p, gx[rows_n], gy[rows_n], at(path.ch)[rows_n], at(path.sh)[rows_n], a, b
-    )
-    return hit.any(axis=1).reshape(n, p)
+    return _contact_grid(al, gx, gy, at(path.ch), at(path.sh), a, b).any(axis=2)
 
 
 def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
@@ -276,44 +297,40 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     # ~1e-5 m, far below what EPS resolves. Box tests get a 1 mm margin so that rounding
     # never rejects a real contact.
     f4 = np.float32
+    tab = path.f4
 
-    def per_nk(x: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(x, dtype=f4).ravel().take(nk)
+    def per_nk(name: str) -> np.ndarray:
+        return tab[name].take(nk)
 
     def per_cand(x: np.ndarray) -> np.ndarray:
         return x.astype(f4).take(owner)
 
     cu, cw = per_cand(uc), per_cand(wc)
     bu, bw = per_cand(pu + 1e-3), per_cand(pw + 1e-3)
-    hit = (cu + bu >= per_nk(path.u_lo)) & (cu - bu <= per_nk(path.u_hi))
-    hit &= (cw + bw >= per_nk(path.w_lo)) & (cw - bw <= per_nk(path.w_hi))
+    hit = (cu + bu >= per_nk("u_lo")) & (cu - bu <= per_nk("u_hi"))
+    hit &= (cw + bw >= per_nk("w_lo")) & (cw - bw <= per_nk("w_hi"))
     sel = np.flatnonzero(hit)
     if sel.size == 0:
         return empty
     owner, nk = owner[sel], nk[sel]
 
     # exact arc-length interval on each segment (separating axes, linear in sigma)
-    ch, sh, mdx, mdy = path.ch, path.sh, path.mdx, path.mdy
-    rx0, ry0 = path.vx[:, :-1] - path.vx[:, :1], path.vy[:, :-1] - path.vy[:, :1]
-    hc, hs = per_nk(ch), per_nk(sh)
-    gx, gy = per_nk(rx0), per_nk(ry0)
+    hc, hs = per_nk("ch"), per_nk("sh")
     qx4, qy4 = per_cand(qx), per_cand(qy)
     fc4, fs4 = per_cand(fc), per_cand(fs)
     pa4, pb4 = per_cand(pa), per_cand(pb)
-    mx, my = per_nk(mdx), per_nk(mdy)
+    mx, my = per_nk("mdx"), per_nk("mdy")
     a4, b4 = f4(a), f4(b)
     ct = np.abs(hc * fc4 + hs * fs4)
     st = np.abs(hc * fs4 - hs * fc4)
     lo = np.zeros(nk.size, dtype=f4)
-    seg4 = per_nk(path.seg)
+    seg4 = per_nk("seg")
     hi = seg4.copy()
-    inv = _inverse(per_nk(ch * mdx + sh * mdy))  # motion along the ego axes
-    p0 = per_nk(rx0 * ch + ry0 * sh) - (qx4 * hc + qy4 * hs)
-    _axis(lo, hi, p0, inv, a4 + pa4 * ct + pb4 * st)
-    inv = _inverse(per_nk(ch * mdy - sh * mdx))
-    p0 = per_nk(ry0 * ch - rx0 * sh) - (qy4 * hc - qx4 * hs)
-    _axis(lo, hi, p0, inv, b4 + pa4 * st + pb4 * ct)
-    dx, dy = gx - qx4, gy - qy4
+    p0 = per_nk("v_e1") - (qx4 * hc + qy4 * hs)
+    _axis(lo, hi, p0, per_nk("inv_e1"), a4 + pa4 * ct + pb4 * st)
+    p0 = per_nk("v_e2") - (qy4 * hc - qx4 * hs)
+    _axis(lo, hi, p0, per_nk("inv_e2"), b4 + pa4 * st + pb4 * ct)
+    dx, dy = per_nk("rx") - qx4, per_nk("ry") - qy4
     inv = _inverse(mx * fc4 + my * fs4)
     _axis(lo, hi, dx * fc4 + dy * fs4, inv, pa4 + a4 * ct + b4 * st)
     inv = _inverse(my * fc4 - mx * fs4)
