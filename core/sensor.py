@@ -86,7 +86,12 @@ class Visibility:
 
     @property
     def occluded(self) -> BaseGeometry:
-        return shapely.union(self.occluded_obstacles, self.occluded_boundary)
+        # The two parts touch along the visible area's edges; floating-point overlay
+        # sometimes loses one of them there (a whole 406 m^2 shadow, once in ~1000 random
+        # scenes). Snap rounding on a 1e-9 m grid is robust (it may collapse slivers to
+        # lines, which _polygonal drops).
+        u = shapely.union(self.occluded_obstacles, self.occluded_boundary, grid_size=1e-9)
+        return _polygonal(u)
 
     def shadow_of(self, obstacle_id: int) -> BaseGeometry:
         hit = np.flatnonzero(self.obstacle_ids == obstacle_id)
