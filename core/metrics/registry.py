@@ -10,10 +10,13 @@ Conventions (the same for every metric):
 * All metrics aggregate over the phantom predictions by their worst case.
 * No conflict: inf for times and distances (ttc, wttc, ttce, dce), 0 for cp, harm, risk,
   btn; worst index -1. With zero predictions every value is "no conflict" and defined.
+  dce and ttce describe the closest encounter, which always exists once a prediction has a
+  step: they are inf only without predictions.
 * Undefined (NaN value, worst -1, defined False): every value of a trajectory whose x, y,
   heading or v is not finite on the common steps, and every value of every trajectory if
   some prediction has no finite step (its contribution to the worst case is unknown).
-  Non-finite steps of a prediction are otherwise ignored.
+  Non-finite steps of a prediction (any of x, y, heading, v, occupancy size or covariance
+  not finite, e.g. a trace that left the road network) are otherwise ignored.
 * Time grids: trajectories and predictions must share dt and start; the common prefix of
   steps is used. Times are reported in s from t[0].
 """

@@ -35,8 +35,10 @@ class MetricTable:
 
     names: (M,) metric names. values: (N, M) float; NaN where undefined. worst: (N, M) index
     of the phantom prediction that produced the value, -1 if none (no conflict or
-    undefined). defined: (N, M) bool. per_step: optional (N, T) arrays for the UI, e.g.
-    "cp" (largest collision probability over predictions per step) and "risk".
+    undefined); for dce and ttce it is the closest prediction, which exists whenever a
+    prediction has a step. defined: (N, M) bool. per_step: (N, T) arrays for the UI when
+    the evaluation computed them: "cp" (largest collision probability over the
+    predictions at each step) and "risk" (largest cp x harm at each step).
     """
 
     names: tuple[str, ...]
