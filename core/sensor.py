@@ -32,7 +32,7 @@ class SensorConfig:
 
     radius: float = 50.0
     fov: float = 360.0
-    min_visible_fraction: float = 0.1
+    min_visible_fraction: float = 0.5
     arc_step: float = 2.0
 
     def __post_init__(self) -> None:

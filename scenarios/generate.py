@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-
 from occluscope.core import roads
 from occluscope.core.types import AgentType
 from occluscope.core.world import Goal, Obstacle, PlanningProblem, RoadMap, World
@@ -24,6 +23,7 @@ from occluscope.core.world import Goal, Obstacle, PlanningProblem, RoadMap, Worl
 from . import DIR
 
 LANE = 3.5
+BIKE = 1.8  # bicycle lane width
 BOX = 5.25  # half size of the intersection box: right turns of 3.5 m, left turns of 7 m
 ARM = 60.0
 DT = 0.1
@@ -38,7 +38,8 @@ def intersection() -> RoadMap:
 
     Ids: arms 1 (south, northbound in), 2 (south, southbound out), 3 (north, northbound
     out), 4 (north, southbound in), 5 (east, eastbound out), 6 (east, westbound in),
-    7 (west, eastbound in), 8 (west, westbound out); connectors 11..22 inside the box.
+    7 (west, eastbound in), 8 (west, westbound out); connectors 11..22 inside the box;
+    a southbound bicycle lane 31 (north arm), 32 (box), 33 (south arm) beside 4/14/2.
     """
     h = LANE / 2
     e, n, w, s = 0.0, np.pi / 2, np.pi, -np.pi / 2
@@ -74,6 +75,17 @@ def intersection() -> RoadMap:
     for cid, ((a, b), c) in conn.items():
         L[cid] = roads.make_lanelet(cid, c, LANE, types=("urban", "intersection"))
         links += [(a, cid), (cid, b)]
+    # A southbound bicycle lane on the right of the north arm's and south arm's
+    # southbound lanes, straight through the box.
+    xb = -LANE - BIKE / 2
+    L[31] = roads.make_lanelet(
+        31, roads.straight((xb, BOX + ARM), s, ARM), BIKE, types=("bicycleLane",)
+    )
+    L[32] = roads.make_lanelet(
+        32, roads.straight((xb, BOX), s, 2 * BOX, 0.5), BIKE, types=("bicycleLane", "intersection")
+    )
+    L[33] = roads.make_lanelet(33, roads.straight((xb, -BOX), s, ARM), BIKE, types=("bicycleLane",))
+    links += [(31, 32), (32, 33)]
     roads.connect(L, links)
     return roads.road_map(L)
 
@@ -84,8 +96,9 @@ def parked_street(length: float = 160.0) -> RoadMap:
     L = {
         1: roads.make_lanelet(1, roads.straight((0.0, 0.0), 0.0, length, 2.0), LANE),
         2: roads.make_lanelet(2, roads.straight((length, LANE), np.pi, length, 2.0), LANE),
-        3: roads.make_lanelet(3, roads.straight((0.0, -3.0), 0.0, length, 2.0), 2.5,
-                              types=("urban", "parking")),
+        3: roads.make_lanelet(
+            3, roads.straight((0.0, -3.0), 0.0, length, 2.0), 2.5, types=("urban", "parking")
+        ),
     }
     return roads.road_map(L)
 
@@ -119,8 +132,16 @@ def mover(oid, kind, role, length, width, states) -> Obstacle:
 
 
 def parked(oid: int, x: float, y: float, heading: float = 0.0) -> Obstacle:
-    return Obstacle(oid, AgentType.STATIC, "parkedVehicle", True, 4.5, 1.8, 0,
-                    np.array([[x, y, heading, 0.0, 0.0]]))
+    return Obstacle(
+        oid,
+        AgentType.STATIC,
+        "parkedVehicle",
+        True,
+        4.5,
+        1.8,
+        0,
+        np.array([[x, y, heading, 0.0, 0.0]]),
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -129,23 +150,31 @@ def parked(oid: int, x: float, y: float, heading: float = 0.0) -> Obstacle:
 
 @dataclass(frozen=True)
 class Spec:
-    """The parameters of one scenario family (times in s, speeds in m/s, distances in m)."""
+    """The parameters of one scenario family (times in s, speeds in m/s, distances in m).
 
-    ego_start: float  # distance of the ego before the intersection box / along the street
+    The hidden road user reaches its conflict point with the ego's route (documented per
+    builder) at `hidden_time`, after waiting `hidden_delay` s at its start; the occluder
+    passes its reference point at `occluder_time`.
+    """
+
+    ego_start: float  # distance of the ego before the intersection box / street start
     ego_speed: float
     duration: float  # goal time window end
     hidden_speed: float
-    hidden_start: float  # arc length of the hidden road user on its route at t = 0
-    hidden_delay: float  # the hidden road user waits this long before it moves
-    occluder_speed: float
-    occluder_start: float
+    hidden_time: float
+    hidden_delay: float = 0.0
+    occluder_speed: float = 0.0
+    occluder_time: float = 0.0
+    hidden_offset: float = 0.0  # lateral offset of the hidden road user's path (left +)
 
 
 SPECS: dict[str, Spec] = {
-    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 5.0, 29.0, 0.0, 6.0, 40.0),
-    "left-turn-truck": Spec(45.0, 7.6, 20.0, 5.0, 62.0, 0.0, 7.0, 55.0),
-    "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 1.4, 0.0, 3.2, 0.0, 0.0),
-    "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 1.4, 0.0, 4.0, 0.0, 0.0),
+    # Hidden road users are quick (a cyclist at 6-8 m/s, a pedestrian running at 3 m/s):
+    # they emerge inside the ego's stopping distance unless it slowed down beforehand.
+    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 6.0, 6.15, 0.0, 5.0, 5.3, 0.7),
+    "left-turn-truck": Spec(45.0, 7.6, 20.0, 8.0, 7.5, 0.0, 4.0, 9.5),
+    "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 3.0, 8.4, 7.32),
+    "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 3.0, 4.8, 3.63),
 }
 
 
@@ -165,76 +194,129 @@ def _steps(duration: float) -> int:
     return int(round(duration / DT)) + 1
 
 
-def _waiting(speed: float, delay: float, k: int) -> np.ndarray:
+def timed(
+    line: np.ndarray, s_ref: float, t_ref: float, speed: float, delay: float, k: int
+) -> np.ndarray:
+    """States along `line` that wait `delay` s, then move at `speed` so as to pass the
+    arc length s_ref at time t_ref."""
     t = np.arange(k) * DT
-    return np.where(t < delay, 0.0, speed)
+    speeds = np.where(t < delay, 0.0, speed)
+    s0 = s_ref - speed * max(t_ref - delay, 0.0)
+    return along(line, s0, speeds)
+
+
+def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
+    """Arc length of the point of `line` nearest to xy (its projection)."""
+    return float(shapely.LineString(line).project(shapely.Point(xy)))
 
 
 def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns left (west). A car on the west arm drives east through the
-    intersection; a cyclist rides close behind it, hidden from the ego by the car, and
-    crosses the ego's turning path."""
+    """Ego from the south turns left (west). A car on the crossing road comes from the
+    west and turns right (south), passing the ego on its left without crossing its path;
+    a cyclist close behind it goes straight on, hidden from the ego by the turning car,
+    and crosses the ego's turning path (conflict point x = 0.81, y = -1.75, where the
+    ego's turn crosses the eastbound lane). The car enters the box at occluder_time."""
     road = intersection()
     k = _steps(spec.duration)
-    line = route_line(road, [7, 20, 5])
-    car = mover(101, AgentType.CAR, "car", 4.5, 1.8,
-                along(line, spec.occluder_start, np.full(k, spec.occluder_speed)))
-    obstacles = [car]
+    car_line = route_line(road, [7, 21, 2])
+    car = timed(
+        car_line,
+        _arc_length_at(car_line, (-BOX, -LANE / 2)),
+        spec.occluder_time,
+        spec.occluder_speed,
+        0.0,
+        k,
+    )
+    obstacles = [mover(101, AgentType.CAR, "car", 4.5, 1.8, car)]
     if hidden:
-        bike = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        line = route_line(road, [7, 20, 5]) + np.array([0.0, spec.hidden_offset])
+        bike = timed(
+            line,
+            _arc_length_at(line, (0.81, -LANE / 2 + spec.hidden_offset)),
+            spec.hidden_time,
+            spec.hidden_speed,
+            spec.hidden_delay,
+            k,
+        )
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
-                    spec.duration)
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
     return World("left-turn-cyclist", "", DT, road, tuple(obstacles), prob)
 
 
 def left_turn_truck(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns left (west). An oncoming truck drives south straight
-    through the intersection; a cyclist follows it in its lane, hidden by the truck, and
-    crosses the ego's turning path."""
+    """Ego from the south turns left (west), ahead of an oncoming truck that drives south
+    straight through the intersection. A faster cyclist on the bicycle lane beside the
+    truck's lane overtakes it, hidden from the ego by the truck, and crosses the ego's
+    turning path (conflict point x = -4.4, y = 1.7, where the turn crosses the lane)."""
     road = intersection()
     k = _steps(spec.duration)
     line = route_line(road, [4, 14, 2])
-    truck = mover(101, AgentType.TRUCK, "truck", 9.0, 2.5,
-                  along(line, spec.occluder_start - 20, np.full(k, spec.occluder_speed)))
-    obstacles = [truck]
+    truck = timed(
+        line,
+        _arc_length_at(line, (-LANE / 2, 0.0)),
+        spec.occluder_time,
+        spec.occluder_speed,
+        0.0,
+        k,
+    )
+    obstacles = [mover(101, AgentType.TRUCK, "truck", 9.0, 2.5, truck)]
     if hidden:
-        bike = along(line, spec.hidden_start - 40, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        bline = route_line(road, [31, 32, 33])
+        bike = timed(
+            bline,
+            _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)),
+            spec.hidden_time,
+            spec.hidden_speed,
+            spec.hidden_delay,
+            k,
+        )
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
-                    spec.duration)
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
     return World("left-turn-truck", "", DT, road, tuple(obstacles), prob)
 
 
 def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
     """Ego from the south turns right (east) around the building corner; a pedestrian
-    crosses the east arm just past the corner, hidden by the corner until it steps out."""
+    waits on the sidewalk just past the corner, then crosses the east arm and reaches the
+    ego's lane centre (x = 10.25, y = -1.75) at hidden_time."""
     road = intersection()
     k = _steps(spec.duration)
     obstacles: list[Obstacle] = []
     if hidden:
-        # Starts on the south sidewalk of the east arm and walks north across it.
         line = np.array([[BOX + 5.0, -LANE - 1.5], [BOX + 5.0, LANE + 3.0]])
-        ped = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        ped = timed(
+            line,
+            _arc_length_at(line, (BOX + 5.0, -LANE / 2)),
+            spec.hidden_time,
+            spec.hidden_speed,
+            spec.hidden_delay,
+            k,
+        )
         obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
     goal = shapely.box(BOX + 30, -LANE, BOX + 40, 0.0)
-    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
-                    spec.duration)
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
     return World("right-turn-pedestrian", "", DT, road, tuple(obstacles), prob)
 
 
 def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
     """A street lined with parked cars on the right; a pedestrian waits in a gap between
-    two of them and steps out across the street."""
+    two of them, then steps out and reaches the ego's lane centre (x = 52.5, y = 0) at
+    hidden_time."""
     road = parked_street()
     k = _steps(spec.duration)
     xs = [30.0, 36.0, 42.0, 48.0, 57.0, 63.0, 69.0, 75.0, 81.0]
     obstacles: list[Obstacle] = [parked(301 + i, x, -3.0) for i, x in enumerate(xs)]
     if hidden:
-        line = np.array([[52.5, -3.2], [52.5, 6.0]])
-        ped = along(line, spec.hidden_start, _waiting(spec.hidden_speed, spec.hidden_delay, k))
+        line = np.array([[52.5, -3.5], [52.5, 6.0]])
+        ped = timed(line, 3.5, spec.hidden_time, spec.hidden_speed, spec.hidden_delay, k)
         obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
     goal = shapely.box(120.0, -LANE / 2, 130.0, LANE / 2)
     prob = _problem(road, (spec.ego_start, 0.0), 0.0, spec.ego_speed, goal, spec.duration)
