@@ -13,7 +13,7 @@ import pytest
 from occluscope.app.common import UserError
 from occluscope.app.server import Inspector, check_bind, open_server
 
-MAX_TIME = 4.5  # short closed loops (phantoms matter from about step 30) keep it fast
+MAX_TIME = 4.5  # short closed loops (behind parked cars phantoms matter from the start)
 
 
 def valid_count(insp: Inspector) -> int:
@@ -45,7 +45,7 @@ def ego_xy(insp: Inspector) -> np.ndarray:
 @pytest.fixture(scope="module")
 def insp(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec")
-    i = Inspector("left-turn-cyclist", port=0, max_time=MAX_TIME, out_dir=out, max_runs=4)
+    i = Inspector("parked-cars-pedestrian", port=0, max_time=MAX_TIME, out_dir=out, max_runs=4)
     try:
         assert i.wait_idle(180), i.h_status.content
         yield i

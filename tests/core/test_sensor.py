@@ -187,15 +187,17 @@ def test_detection_by_visible_fraction(street) -> None:
             (4, 80.0, 0.0, 0.0, 0.0, CAR_L, CAR_W),
         ]
     )
-    vis = SensorModel(street.road).view(street.ego_xy, 0.0, obs)
+    vis = SensorModel(street.road, SensorConfig(min_visible_fraction=0.1)).view(
+        street.ego_xy, 0.0, obs
+    )
     assert vis.obstacle_ids.tolist() == [1, 2, 3]
     frac = dict(zip(vis.obstacle_ids.tolist(), vis.visible_fraction, strict=True))
     assert frac[1] == pytest.approx(1.0)
     assert frac[2] == pytest.approx(0.0, abs=1e-9)
     assert frac[3] == pytest.approx(3.5206 / 8.1, abs=1e-4)
     assert vis.detected == (1, 3)
-    strict = SensorModel(street.road, SensorConfig(min_visible_fraction=0.5))
-    assert strict.view(street.ego_xy, 0.0, obs).detected == (1,)
+    # The default needs half of a footprint: car 3 (43 %) is then not detected.
+    assert SensorModel(street.road).view(street.ego_xy, 0.0, obs).detected == (1,)
     # Car 2's own shadow lies inside car 1's: it hides nothing more.
     assert area(minus(vis.shadow_of(2), vis.shadow_of(1))) < TINY
 
