@@ -3,8 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import warnings
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): `occluscope run: error: ...`."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings (e.g. a degenerate lanelet skipped) as one line each on stderr."""
+    text = " ".join(str(message).split())
+    try:
+        print(f"occluscope: warning: {text}", file=file or sys.stderr)
+    except (OSError, ValueError):
+        pass
 
 
 def _positive_float(text: str) -> float:
@@ -38,7 +56,7 @@ def _jobs(text: str) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="occluscope",
         description="Occlusion-aware trajectory safety: blind spots, phantom agents, "
         "criticality metrics, closed-loop runs and a browser inspector.",
@@ -99,42 +117,60 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    """Every failure ends as one line on stderr: user errors exit 2, Ctrl-C 130, a bug 1
+    (OCCLUSCOPE_DEBUG=1 shows its traceback)."""
     from .common import UserError, fail
 
     try:
-        if args.command == "scenarios":
-            from occluscope import scenarios
-
-            for name, text in scenarios.BUNDLED.items():
-                mark = "" if scenarios.path_of(name).is_file() else "  (file missing)"
-                print(f"{name:30} {text}{mark}")
-            return 0
-        if args.command == "run":
-            from .runs import cmd_run
-
-            return cmd_run(args)
-        if args.command == "sweep":
-            from .runs import cmd_sweep
-
-            return cmd_sweep(args)
-        if args.command == "serve":
-            from .server import cmd_serve
-
-            return cmd_serve(args)
-        if args.command == "bench":
-            from .bench import cmd_bench
-
-            return cmd_bench(args)
-        if args.command == "generate":
-            from occluscope.scenarios.generate import main as gen
-
-            return gen(["--out", args.out] if args.out else [])
+        args = parser().parse_args(argv)
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        warnings.showwarning = _one_line_warning
+        return _dispatch(args)
     except UserError as e:
         return fail(str(e))
     except KeyboardInterrupt:
         return fail("interrupted", 130)
+    except BrokenPipeError:
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the exit flush
+        return 1
+    except Exception as e:  # noqa: BLE001 - never a traceback unless asked for
+        if os.environ.get("OCCLUSCOPE_DEBUG"):
+            raise
+        msg = " ".join(str(e).split())[:300]
+        return fail(
+            f"internal error: {type(e).__name__}: {msg} (set OCCLUSCOPE_DEBUG=1 for details)", 1
+        )
+
+
+def _dispatch(args) -> int:
+    if args.command == "scenarios":
+        from occluscope import scenarios
+
+        for name, text in scenarios.BUNDLED.items():
+            mark = "" if scenarios.path_of(name).is_file() else "  (file missing)"
+            print(f"{name:30} {text}{mark}")
+        return 0
+    if args.command == "run":
+        from .runs import cmd_run
+
+        return cmd_run(args)
+    if args.command == "sweep":
+        from .runs import cmd_sweep
+
+        return cmd_sweep(args)
+    if args.command == "serve":
+        from .server import cmd_serve
+
+        return cmd_serve(args)
+    if args.command == "bench":
+        from .bench import cmd_bench
+
+        return cmd_bench(args)
+    if args.command == "generate":
+        from occluscope.scenarios.generate import main as gen
+
+        return gen(["--out", args.out] if args.out else [])
     return 2
 
 
