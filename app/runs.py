@@ -10,7 +10,7 @@ from pathlib import Path
 
 from occluscope.core import report
 from occluscope.core.assess import ThresholdError, Thresholds
-from occluscope.core.simulation import Run, SimConfig, SimulationError, simulate
+from occluscope.core.simulation import Run, SimConfig, SimulationError, prepare, simulate
 
 from .common import Progress, UserError, atomic_write_text, check_writable, load_scenario
 
@@ -61,12 +61,16 @@ def cmd_run(args) -> int:
     thresholds = parse_thresholds(args.threshold)
     cfg = sim_config(thresholds, not args.no_occlusion, args.max_time)
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
-    rec_path = check_writable(Path(args.record), "recording") if args.record else None
+    rec_path = None
+    if args.record:
+        from .record import check_recording_path
+
+        rec_path = check_recording_path(args.record)
     world = load_scenario(args.scenario, Path(args.scenario_dir) if args.scenario_dir else None)
     try:
         run = simulate(world, cfg)
     except SimulationError as e:
-        raise UserError(str(e)) from e
+        raise UserError(simulation_error(args.scenario, world, e)) from e
     print(format_run(run, world.scenario_id))
     if json_path:
         atomic_write_text(json_path, json.dumps(report.summary(run), indent=1))
@@ -77,6 +81,15 @@ def cmd_run(args) -> int:
         write_recording(run, rec_path)
         print(f"recording    {rec_path}")
     return 1 if run.collision else 0
+
+
+def simulation_error(name: str, world, e: Exception) -> str:
+    """One line naming the input as the user gave it (not only the scenario id)."""
+    msg = str(e)
+    prefix = f"{world.scenario_id}: "
+    if msg.startswith(prefix):
+        msg = msg[len(prefix) :]
+    return f"{name}: {msg}"
 
 
 @dataclass(frozen=True)
@@ -120,7 +133,10 @@ def _run_one(
     world = load_scenario(setting.scenario, Path(scenario_dir) if scenario_dir else None)
     thresholds = Thresholds.from_mapping(setting.thresholds)
     cfg = SimConfig(thresholds=thresholds, max_time=max_time)
-    run = simulate(world, cfg)
+    try:
+        run = simulate(world, cfg)
+    except SimulationError as e:
+        raise UserError(simulation_error(setting.scenario, world, e)) from None
     row = report.brief(run)
     row["scenario"] = setting.scenario
     row["setting"] = setting.label
@@ -137,6 +153,13 @@ def _run_one(
         write_recording(run, path)
         row["recording"] = str(path)
     return row
+
+
+def _ignore_sigint() -> None:
+    """Sweep workers leave Ctrl-C to the parent (which stops them): no tracebacks."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -173,8 +196,12 @@ def cmd_sweep(args) -> int:
         rd.mkdir(parents=True, exist_ok=True)
         if not os.access(rd, os.W_OK):
             raise UserError(f"recordings folder {rd}: not writable")
-    for sc in dict.fromkeys(args.scenario):  # fail fast on a bad scenario
-        load_scenario(sc, Path(args.scenario_dir) if args.scenario_dir else None)
+    for sc in dict.fromkeys(args.scenario):  # fail fast on a bad scenario or route
+        world = load_scenario(sc, Path(args.scenario_dir) if args.scenario_dir else None)
+        try:
+            prepare(world, SimConfig(max_time=args.max_time))
+        except SimulationError as e:
+            raise UserError(simulation_error(sc, world, e)) from e
     jobs = args.jobs or min(len(settings), os.cpu_count() or 1)
     if jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {jobs}")
@@ -186,12 +213,20 @@ def cmd_sweep(args) -> int:
             rows[i] = _run_one(s, *work)
             bar.advance(note=f"{s.scenario} {s.label}")
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        ex = ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
+        try:
             futs = {ex.submit(_run_one, s, *work): i for i, s in enumerate(settings)}
             for fut in as_completed(futs):
                 i = futs[fut]
                 rows[i] = fut.result()
                 bar.advance(note=f"{settings[i].scenario} {settings[i].label}")
+        except BaseException:
+            # Ctrl-C or a failed run: stop the other runs now instead of waiting for them.
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.terminate()
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        ex.shutdown()
     bar.close()
     done = [r for r in rows if r is not None]
     print(format_table(done))
