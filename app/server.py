@@ -1235,6 +1235,15 @@ def cmd_serve(args) -> int:
     out = getattr(args, "out", None)
     if out is not None and not Path(out).is_dir():
         raise UserError(f"output folder {out}: no such folder")
+    sd = Path(args.scenario_dir) if args.scenario_dir else None
+    if sd is not None and not sd.is_dir():
+        raise UserError(f"scenario folder {sd}: no such folder")
+    if args.scenario not in bundled.BUNDLED:
+        # A broken file named on the command line is a one-line error, not a page that
+        # shows nothing but the error.
+        from .common import load_scenario
+
+        load_scenario(args.scenario, sd)
     insp = Inspector(
         args.scenario,
         Path(args.scenario_dir) if args.scenario_dir else None,
