@@ -1,0 +1,92 @@
+"""The command line on real bundled scenarios: run, sweep, scenarios, bench."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from occluscope import scenarios
+
+CLI = [sys.executable, "-m", "occluscope.app.cli"]
+
+RUN_KEYS = {
+    "scenario", "thresholds", "occlusion", "dt", "steps", "outcome", "collision",
+    "collision_step", "collision_with", "goal_reached", "min_velocity", "time_to_goal",
+    "timing_ms", "per_step",
+}
+STEP_KEYS = {
+    "step", "time", "x", "y", "s", "v", "a", "n_candidates", "n_feasible", "n_valid",
+    "n_spawn_points", "n_phantoms", "visible_area", "occluded_area", "fallback", "detected",
+    "chosen_metrics",
+}
+
+
+def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_scenarios_lists_every_bundled_scenario() -> None:
+    r = cli("scenarios")
+    assert r.returncode == 0
+    for name in scenarios.names():
+        assert name in r.stdout
+    assert "missing" not in r.stdout
+
+
+def test_run_writes_the_documented_json(tmp_path: Path) -> None:
+    out = tmp_path / "run.json"
+    r = cli("run", "parked-cars-pedestrian", "-t", "harm=0.3", "--max-time", "3",
+            "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "outcome" in r.stdout and "time_limit" in r.stdout
+    doc = json.loads(out.read_text())
+    assert RUN_KEYS <= set(doc)
+    assert doc["scenario"] == "parked-cars-pedestrian"
+    assert doc["thresholds"] == {"harm": 0.3}
+    assert doc["occlusion"] is True and doc["dt"] == pytest.approx(0.1)
+    assert doc["outcome"] == "time_limit" and doc["steps"] == len(doc["per_step"])
+    assert {"median", "max"} <= set(doc["timing_ms"]["step"])
+    first = doc["per_step"][0]
+    assert STEP_KEYS <= set(first)
+    assert first["n_candidates"] >= first["n_feasible"] >= first["n_valid"] >= 0
+    assert set(first["chosen_metrics"]) == {"ttc", "wttc", "ttce", "dce", "cp", "harm",
+                                           "risk", "btn"}
+    assert any(s["n_spawn_points"] > 0 for s in doc["per_step"])
+
+
+def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> None:
+    out = tmp_path / "run.json"
+    r = cli("run", "parked-cars-pedestrian", "--no-occlusion", "--json", str(out))
+    assert r.returncode == 1
+    doc = json.loads(out.read_text())
+    assert doc["collision"] is True and doc["collision_with"] == 201
+    assert doc["occlusion"] is False
+    assert doc["per_step"][-1]["chosen_metrics"] == {}
+
+
+def test_sweep_prints_the_table_and_writes_runs(tmp_path: Path) -> None:
+    out = tmp_path / "sweep.json"
+    r = cli("sweep", "parked-cars-pedestrian", "-t", "harm=0.3", "--max-time", "2",
+            "-j", "2", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "baseline" in r.stdout and "harm=0.3" in r.stdout
+    runs = json.loads(out.read_text())["runs"]
+    assert [x["thresholds"] for x in runs] == [{}, {"harm": 0.3}]
+    for x in runs:
+        assert {"scenario", "thresholds", "outcome", "collision", "goal_reached",
+                "min_velocity", "time_to_goal"} <= set(x)
+
+
+def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    r = cli("bench", "--quick", "--json", str(out), timeout=600)
+    assert r.returncode == 0, r.stderr
+    for word in ("machine:", "sensor", "phantoms", "metric alone", "closed loop", "targets"):
+        assert word in r.stdout
+    doc = json.loads(out.read_text())
+    assert [x["trajectories"] for x in doc["scaling_trajectories_ms"]] == [100, 300, 1000]
+    assert doc["closed_loop"] and all(x["real_time_factor"] > 0 for x in doc["closed_loop"])
