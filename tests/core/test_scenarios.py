@@ -49,6 +49,8 @@ def test_the_baseline_collides_with_the_hidden_road_user(name: str) -> None:
         ("parked-cars-pedestrian", {"harm": 0.3}),
         ("parked-cars-pedestrian", {"btn": 0.1}),
         ("right-turn-pedestrian", {"dce": 2.0}),
+        ("right-turn-pedestrian", {"risk": 1e-4}),
+        ("right-turn-pedestrian", {"btn": 0.05}),
     ],
 )
 def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_goal(
@@ -64,7 +66,12 @@ def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "name, limits",
-    [("parked-cars-pedestrian", {"harm": 0.3}), ("right-turn-pedestrian", {"dce": 2.0})],
+    [
+        ("parked-cars-pedestrian", {"harm": 0.3}),
+        ("right-turn-pedestrian", {"dce": 2.0}),
+        ("right-turn-pedestrian", {"risk": 1e-4}),
+        ("right-turn-pedestrian", {"btn": 0.05}),
+    ],
 )
 def test_limits_slow_the_ego_near_blind_spots_in_the_clear_variant(name, limits) -> None:
     base = _run(name + "-clear")
