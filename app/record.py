@@ -172,7 +172,10 @@ def _stream(run: Run) -> rr.RecordingStream:
 def write_recording(run: Run, path: str | os.PathLike) -> Path:
     """Write `run` as a .rrd file; the target path never holds a partial file."""
     path = check_recording_path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise UserError(f"recording {path}: cannot write ({e.strerror or e})") from None
     os.close(fd)
     rec = None
     try:
@@ -184,7 +187,7 @@ def write_recording(run: Run, path: str | os.PathLike) -> Path:
         rec.disconnect()  # closes the file sink (footer written)
         rec = None
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if rec is not None:
             try:
                 rec.disconnect()
@@ -194,6 +197,8 @@ def write_recording(run: Run, path: str | os.PathLike) -> Path:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError):  # disk full, folder gone, ...: one line, nothing left
+            raise UserError(f"recording {path}: cannot write ({e.strerror or e})") from None
         raise
     return path
 
