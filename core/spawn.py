@@ -68,7 +68,8 @@ class SpawnConfig:
     lateral_reach: m either side of the path the perpendicular lines extend;
     turn_min_ahead: m, the path must be occluded at least this far ahead of the ego;
     dynamic_range (d_max): m, moving obstacles farther than this are ignored;
-    moving_speed: m/s above which an obstacle counts as moving;
+    moving_speed: m/s; a dynamic (not static) obstacle at least this fast counts as moving
+    (0, the default: every dynamic obstacle, as in the paper, including one that waits);
     dynamic_agents: phantom types tried behind moving obstacles, in order;
     max_static / max_turn / max_dynamic: caps per step.
     """
@@ -78,7 +79,7 @@ class SpawnConfig:
     lateral_reach: float = 8.0
     turn_min_ahead: float = 2.0
     dynamic_range: float = 40.0
-    moving_speed: float = 0.5
+    moving_speed: float = 0.0
     dynamic_agents: tuple[str, ...] = ("bicycle", "car")
     max_static: int = 1
     max_turn: int = 1
@@ -215,7 +216,7 @@ def find_spawn_points(
         return SpawnPoints.concat([])
     shapely.prepare(occluded)
     blockers = np.array(detected.footprints, dtype=object)
-    moving = (~detected.static) & (detected.v > cfg.moving_speed)
+    moving = (~detected.static) & (detected.v >= cfg.moving_speed)
     parts = []
     parts += _behind_static(
         road,

@@ -171,8 +171,8 @@ class Spec:
 SPECS: dict[str, Spec] = {
     # Hidden road users are quick (a cyclist at 6-8 m/s, a pedestrian running at 3 m/s):
     # they emerge inside the ego's stopping distance unless it slowed down beforehand.
-    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 6.0, 6.15, 0.0, 5.0, 5.3, 0.7),
-    "left-turn-truck": Spec(45.0, 7.6, 20.0, 8.0, 7.5, 0.0, 4.0, 9.5),
+    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 7.0, 6.5, 0.0, 0.4, 0.0, 1.35),
+    "left-turn-truck": Spec(45.0, 7.6, 20.0, 7.0, 7.5, 0.0, 0.5, 0.0),
     "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 3.0, 8.4, 7.32),
     "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 3.0, 4.8, 3.63),
 }
@@ -211,73 +211,50 @@ def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
 
 
 def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns left (west). A car on the crossing road comes from the
-    west and turns right (south), passing the ego on its left without crossing its path;
-    a cyclist close behind it goes straight on, hidden from the ego by the turning car,
-    and crosses the ego's turning path (conflict point x = 0.81, y = -1.75, where the
-    ego's turn crosses the eastbound lane). The car enters the box at occluder_time."""
+    """Ego from the south turns left (west). On the crossing road a car creeps towards the
+    intersection from the west (it waits to turn); a cyclist filters past it on its left,
+    hidden from the ego by the car until it clears the car's front, and crosses the ego's
+    turning path (conflict point x = -0.2, y = -1.75 + hidden_offset). The car's centre
+    is at x = -7.5 at occluder_time."""
     road = intersection()
     k = _steps(spec.duration)
-    car_line = route_line(road, [7, 21, 2])
-    car = timed(
-        car_line,
-        _arc_length_at(car_line, (-BOX, -LANE / 2)),
-        spec.occluder_time,
-        spec.occluder_speed,
-        0.0,
-        k,
-    )
+    car_line = route_line(road, [7, 20, 5])
+    car = timed(car_line, _arc_length_at(car_line, (-BOX - 2.25, -LANE / 2)),
+                spec.occluder_time, spec.occluder_speed, 0.0, k)
     obstacles = [mover(101, AgentType.CAR, "car", 4.5, 1.8, car)]
     if hidden:
+        y = -LANE / 2 + spec.hidden_offset
         line = route_line(road, [7, 20, 5]) + np.array([0.0, spec.hidden_offset])
-        bike = timed(
-            line,
-            _arc_length_at(line, (0.81, -LANE / 2 + spec.hidden_offset)),
-            spec.hidden_time,
-            spec.hidden_speed,
-            spec.hidden_delay,
-            k,
-        )
+        x_conf = -BOX + float(np.sqrt((BOX + LANE / 2) ** 2 - (y + BOX) ** 2))
+        bike = timed(line, _arc_length_at(line, (x_conf, y)), spec.hidden_time,
+                     spec.hidden_speed, spec.hidden_delay, k)
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
-    )
+    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
+                    spec.duration)
     return World("left-turn-cyclist", "", DT, road, tuple(obstacles), prob)
 
 
 def left_turn_truck(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns left (west), ahead of an oncoming truck that drives south
-    straight through the intersection. A faster cyclist on the bicycle lane beside the
-    truck's lane overtakes it, hidden from the ego by the truck, and crosses the ego's
-    turning path (conflict point x = -4.4, y = 1.7, where the turn crosses the lane)."""
+    """Ego from the south turns left (west). An oncoming truck creeps towards the
+    intersection (it waits to turn left and yields to the ego); a cyclist on the bicycle
+    lane beside it rides straight on, hidden from the ego by the truck until it passes
+    the truck's front, and crosses the ego's turning path (conflict point x = -4.4,
+    y = 1.7). The truck's centre is at y = 12 at occluder_time."""
     road = intersection()
     k = _steps(spec.duration)
     line = route_line(road, [4, 14, 2])
-    truck = timed(
-        line,
-        _arc_length_at(line, (-LANE / 2, 0.0)),
-        spec.occluder_time,
-        spec.occluder_speed,
-        0.0,
-        k,
-    )
+    truck = timed(line, _arc_length_at(line, (-LANE / 2, 12.0)), spec.occluder_time,
+                  spec.occluder_speed, 0.0, k)
     obstacles = [mover(101, AgentType.TRUCK, "truck", 9.0, 2.5, truck)]
     if hidden:
         bline = route_line(road, [31, 32, 33])
-        bike = timed(
-            bline,
-            _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)),
-            spec.hidden_time,
-            spec.hidden_speed,
-            spec.hidden_delay,
-            k,
-        )
+        bike = timed(bline, _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)), spec.hidden_time,
+                     spec.hidden_speed, spec.hidden_delay, k)
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
-    )
+    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
+                    spec.duration)
     return World("left-turn-truck", "", DT, road, tuple(obstacles), prob)
 
 

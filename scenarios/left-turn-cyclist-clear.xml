@@ -7175,7 +7175,7 @@
       </time>
       <position>
         <point>
-          <x>-31.75</x>
+          <x>-7.5</x>
           <y>-1.75</y>
         </point>
       </position>
@@ -7183,7 +7183,7 @@
         <exact>0.0</exact>
       </orientation>
       <velocity>
-        <exact>5.0</exact>
+        <exact>0.4</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -7202,12 +7202,12 @@
         </time>
         <position>
           <point>
-            <x>-31.25</x>
+            <x>-7.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7222,12 +7222,12 @@
         </time>
         <position>
           <point>
-            <x>-30.75</x>
+            <x>-7.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7242,12 +7242,12 @@
         </time>
         <position>
           <point>
-            <x>-30.25</x>
+            <x>-7.3800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7262,12 +7262,12 @@
         </time>
         <position>
           <point>
-            <x>-29.75</x>
+            <x>-7.3400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7282,12 +7282,12 @@
         </time>
         <position>
           <point>
-            <x>-29.25</x>
+            <x>-7.2999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7302,12 +7302,12 @@
         </time>
         <position>
           <point>
-            <x>-28.75</x>
+            <x>-7.2599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7322,12 +7322,12 @@
         </time>
         <position>
           <point>
-            <x>-28.25</x>
+            <x>-7.2199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7342,12 +7342,12 @@
         </time>
         <position>
           <point>
-            <x>-27.75</x>
+            <x>-7.18</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7362,12 +7362,12 @@
         </time>
         <position>
           <point>
-            <x>-27.25</x>
+            <x>-7.1400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7382,12 +7382,12 @@
         </time>
         <position>
           <point>
-            <x>-26.75</x>
+            <x>-7.1000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7402,12 +7402,12 @@
         </time>
         <position>
           <point>
-            <x>-26.25</x>
+            <x>-7.0600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7422,12 +7422,12 @@
         </time>
         <position>
           <point>
-            <x>-25.75</x>
+            <x>-7.0200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7442,12 +7442,12 @@
         </time>
         <position>
           <point>
-            <x>-25.25</x>
+            <x>-6.9799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7462,12 +7462,12 @@
         </time>
         <position>
           <point>
-            <x>-24.75</x>
+            <x>-6.9399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7482,12 +7482,12 @@
         </time>
         <position>
           <point>
-            <x>-24.25</x>
+            <x>-6.8999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7502,12 +7502,12 @@
         </time>
         <position>
           <point>
-            <x>-23.75</x>
+            <x>-6.8599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7522,12 +7522,12 @@
         </time>
         <position>
           <point>
-            <x>-23.25</x>
+            <x>-6.82</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7542,12 +7542,12 @@
         </time>
         <position>
           <point>
-            <x>-22.75</x>
+            <x>-6.7800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7562,12 +7562,12 @@
         </time>
         <position>
           <point>
-            <x>-22.25</x>
+            <x>-6.7400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7582,12 +7582,12 @@
         </time>
         <position>
           <point>
-            <x>-21.75</x>
+            <x>-6.7000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7602,12 +7602,12 @@
         </time>
         <position>
           <point>
-            <x>-21.25</x>
+            <x>-6.6599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7622,12 +7622,12 @@
         </time>
         <position>
           <point>
-            <x>-20.75</x>
+            <x>-6.6199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7642,12 +7642,12 @@
         </time>
         <position>
           <point>
-            <x>-20.25</x>
+            <x>-6.5799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7662,12 +7662,12 @@
         </time>
         <position>
           <point>
-            <x>-19.75</x>
+            <x>-6.5399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7682,12 +7682,12 @@
         </time>
         <position>
           <point>
-            <x>-19.25</x>
+            <x>-6.5</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7702,12 +7702,12 @@
         </time>
         <position>
           <point>
-            <x>-18.75</x>
+            <x>-6.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7722,12 +7722,12 @@
         </time>
         <position>
           <point>
-            <x>-18.25</x>
+            <x>-6.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7742,12 +7742,12 @@
         </time>
         <position>
           <point>
-            <x>-17.75</x>
+            <x>-6.3800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7762,12 +7762,12 @@
         </time>
         <position>
           <point>
-            <x>-17.25</x>
+            <x>-6.3399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7782,12 +7782,12 @@
         </time>
         <position>
           <point>
-            <x>-16.75</x>
+            <x>-6.2999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7802,12 +7802,12 @@
         </time>
         <position>
           <point>
-            <x>-16.25</x>
+            <x>-6.2599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7822,12 +7822,12 @@
         </time>
         <position>
           <point>
-            <x>-15.75</x>
+            <x>-6.2199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7842,12 +7842,12 @@
         </time>
         <position>
           <point>
-            <x>-15.25</x>
+            <x>-6.18</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7862,12 +7862,12 @@
         </time>
         <position>
           <point>
-            <x>-14.75</x>
+            <x>-6.1400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7882,12 +7882,12 @@
         </time>
         <position>
           <point>
-            <x>-14.25</x>
+            <x>-6.1000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7902,12 +7902,12 @@
         </time>
         <position>
           <point>
-            <x>-13.75</x>
+            <x>-6.0600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7922,12 +7922,12 @@
         </time>
         <position>
           <point>
-            <x>-13.25</x>
+            <x>-6.0199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7942,12 +7942,12 @@
         </time>
         <position>
           <point>
-            <x>-12.75</x>
+            <x>-5.9799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7962,12 +7962,12 @@
         </time>
         <position>
           <point>
-            <x>-12.25</x>
+            <x>-5.9399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7982,12 +7982,12 @@
         </time>
         <position>
           <point>
-            <x>-11.75</x>
+            <x>-5.8999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8002,12 +8002,12 @@
         </time>
         <position>
           <point>
-            <x>-11.25</x>
+            <x>-5.8599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8022,12 +8022,12 @@
         </time>
         <position>
           <point>
-            <x>-10.75</x>
+            <x>-5.82</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8042,12 +8042,12 @@
         </time>
         <position>
           <point>
-            <x>-10.25</x>
+            <x>-5.7800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8062,12 +8062,12 @@
         </time>
         <position>
           <point>
-            <x>-9.75</x>
+            <x>-5.7400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8082,12 +8082,12 @@
         </time>
         <position>
           <point>
-            <x>-9.25</x>
+            <x>-5.6999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8102,12 +8102,12 @@
         </time>
         <position>
           <point>
-            <x>-8.75</x>
+            <x>-5.6599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8122,12 +8122,12 @@
         </time>
         <position>
           <point>
-            <x>-8.25</x>
+            <x>-5.6199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8142,12 +8142,12 @@
         </time>
         <position>
           <point>
-            <x>-7.75</x>
+            <x>-5.5799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8162,12 +8162,12 @@
         </time>
         <position>
           <point>
-            <x>-7.25</x>
+            <x>-5.5399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8182,12 +8182,12 @@
         </time>
         <position>
           <point>
-            <x>-6.75</x>
+            <x>-5.5</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8202,12 +8202,12 @@
         </time>
         <position>
           <point>
-            <x>-6.25</x>
+            <x>-5.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8222,12 +8222,12 @@
         </time>
         <position>
           <point>
-            <x>-5.75</x>
+            <x>-5.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8242,15 +8242,15 @@
         </time>
         <position>
           <point>
-            <x>-5.25</x>
+            <x>-5.3799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.0476197530</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8262,15 +8262,15 @@
         </time>
         <position>
           <point>
-            <x>-4.7512866480</x>
-            <y>-1.7857579592</y>
+            <x>-5.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.1429785945</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8282,15 +8282,15 @@
         </time>
         <position>
           <point>
-            <x>-4.2627635191</x>
-            <y>-1.8922119241</y>
+            <x>-5.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.2859571890</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8302,15 +8302,15 @@
         </time>
         <position>
           <point>
-            <x>-3.7943999169</x>
-            <y>-2.0671876398</y>
+            <x>-5.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.4289357835</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8322,15 +8322,15 @@
         </time>
         <position>
           <point>
-            <x>-3.3557534879</x>
-            <y>-2.3071125494</y>
+            <x>-5.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.5719143780</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8342,15 +8342,15 @@
         </time>
         <position>
           <point>
-            <x>-2.9557751853</x>
-            <y>-2.6070887355</y>
+            <x>-5.18</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.7148929725</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8362,15 +8362,15 @@
         </time>
         <position>
           <point>
-            <x>-2.6026266182</x>
-            <y>-2.9609929076</y>
+            <x>-5.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.8578715671</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8382,15 +8382,15 @@
         </time>
         <position>
           <point>
-            <x>-2.3035135133</x>
-            <y>-3.3616013932</y>
+            <x>-5.1000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.0008501616</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8402,15 +8402,15 @@
         </time>
         <position>
           <point>
-            <x>-2.0645386891</x>
-            <y>-3.8007375819</y>
+            <x>-5.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.1438287561</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8422,15 +8422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.8905775397</x>
-            <y>-4.2694388130</y>
+            <x>-5.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.2868073506</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8442,15 +8442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7851785715</x>
-            <y>-4.7581392995</y>
+            <x>-4.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.4297859451</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8462,15 +8462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-5.2568828936</y>
+            <x>-4.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5238320971</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8482,15 +8482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-5.7568828936</y>
+            <x>-4.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8502,15 +8502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.2568828936</y>
+            <x>-4.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8522,15 +8522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-6.7568828936</y>
+            <x>-4.82</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8542,15 +8542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-7.2568828936</y>
+            <x>-4.7800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8562,15 +8562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-7.7568828936</y>
+            <x>-4.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8582,15 +8582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-8.2568828936</y>
+            <x>-4.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8602,15 +8602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-8.7568828936</y>
+            <x>-4.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8622,15 +8622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-9.2568828936</y>
+            <x>-4.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8642,15 +8642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-9.7568828936</y>
+            <x>-4.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8662,15 +8662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-10.2568828936</y>
+            <x>-4.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8682,15 +8682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-10.7568828936</y>
+            <x>-4.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8702,15 +8702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-11.2568828936</y>
+            <x>-4.4600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8722,15 +8722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-11.7568828936</y>
+            <x>-4.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8742,15 +8742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-12.2568828936</y>
+            <x>-4.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8762,15 +8762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-12.7568828936</y>
+            <x>-4.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8782,15 +8782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-13.2568828936</y>
+            <x>-4.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8802,15 +8802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-13.7568828936</y>
+            <x>-4.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8822,15 +8822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-14.2568828936</y>
+            <x>-4.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8842,15 +8842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-14.7568828936</y>
+            <x>-4.18</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8862,15 +8862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-15.2568828936</y>
+            <x>-4.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8882,15 +8882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-15.7568828936</y>
+            <x>-4.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8902,15 +8902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-16.2568828936</y>
+            <x>-4.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8922,15 +8922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-16.7568828936</y>
+            <x>-4.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8942,15 +8942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-17.2568828936</y>
+            <x>-3.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8962,15 +8962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-17.7568828936</y>
+            <x>-3.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8982,15 +8982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-18.2568828936</y>
+            <x>-3.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9002,15 +9002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-18.7568828936</y>
+            <x>-3.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9022,15 +9022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.2568828936</y>
+            <x>-3.8200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9042,15 +9042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.7568828936</y>
+            <x>-3.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9062,15 +9062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.2568828936</y>
+            <x>-3.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9082,15 +9082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.7568828936</y>
+            <x>-3.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9102,15 +9102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.2568828936</y>
+            <x>-3.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9122,15 +9122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.7568828936</y>
+            <x>-3.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9142,15 +9142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.2568828936</y>
+            <x>-3.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9162,15 +9162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.7568828936</y>
+            <x>-3.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9182,15 +9182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.2568828936</y>
+            <x>-3.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9202,15 +9202,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.7568828936</y>
+            <x>-3.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9222,15 +9222,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.2568828936</y>
+            <x>-3.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9242,15 +9242,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.7568828936</y>
+            <x>-3.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9262,15 +9262,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.2568828936</y>
+            <x>-3.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9282,15 +9282,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.7568828936</y>
+            <x>-3.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9302,15 +9302,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.2568828936</y>
+            <x>-3.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9322,15 +9322,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.7568828936</y>
+            <x>-3.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9342,15 +9342,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.2568828936</y>
+            <x>-3.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9362,15 +9362,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.7568828936</y>
+            <x>-3.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9382,15 +9382,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.2568828936</y>
+            <x>-3.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9402,15 +9402,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.7568828936</y>
+            <x>-3.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9422,15 +9422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.2568828936</y>
+            <x>-3.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9442,15 +9442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.7568828936</y>
+            <x>-2.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9462,15 +9462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-30.2568828936</y>
+            <x>-2.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9482,15 +9482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-30.7568828936</y>
+            <x>-2.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9502,15 +9502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-31.2568828936</y>
+            <x>-2.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9522,15 +9522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-31.7568828936</y>
+            <x>-2.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9542,15 +9542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-32.2568828936</y>
+            <x>-2.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9562,15 +9562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-32.7568828936</y>
+            <x>-2.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9582,15 +9582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-33.2568828936</y>
+            <x>-2.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9602,15 +9602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-33.7568828936</y>
+            <x>-2.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9622,15 +9622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-34.2568828936</y>
+            <x>-2.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9642,15 +9642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-34.7568828936</y>
+            <x>-2.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9662,15 +9662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-35.2568828936</y>
+            <x>-2.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9682,15 +9682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-35.7568828936</y>
+            <x>-2.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9702,15 +9702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-36.2568828936</y>
+            <x>-2.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9722,15 +9722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-36.7568828936</y>
+            <x>-2.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9742,15 +9742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-37.2568828936</y>
+            <x>-2.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9762,15 +9762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-37.7568828936</y>
+            <x>-2.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9782,15 +9782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-38.2568828936</y>
+            <x>-2.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9802,15 +9802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-38.7568828936</y>
+            <x>-2.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9822,15 +9822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-39.2568828936</y>
+            <x>-2.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9842,15 +9842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-39.7568828936</y>
+            <x>-2.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9862,15 +9862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-40.2568828936</y>
+            <x>-2.1399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9882,15 +9882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-40.7568828936</y>
+            <x>-2.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9902,15 +9902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-41.2568828936</y>
+            <x>-2.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9922,15 +9922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-41.7568828936</y>
+            <x>-2.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9942,15 +9942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-42.2568828936</y>
+            <x>-1.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9962,15 +9962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-42.7568828936</y>
+            <x>-1.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9982,15 +9982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-43.2568828936</y>
+            <x>-1.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10002,15 +10002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-43.7568828936</y>
+            <x>-1.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10022,15 +10022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-44.2568828936</y>
+            <x>-1.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10042,15 +10042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-44.7568828936</y>
+            <x>-1.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10062,15 +10062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-45.2568828936</y>
+            <x>-1.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10082,15 +10082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-45.7568828936</y>
+            <x>-1.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10102,15 +10102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-46.2568828936</y>
+            <x>-1.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10122,15 +10122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-46.7568828936</y>
+            <x>-1.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10142,15 +10142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-47.2568828936</y>
+            <x>-1.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10162,15 +10162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-47.7568828936</y>
+            <x>-1.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10182,15 +10182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-48.2568828936</y>
+            <x>-1.4999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10202,15 +10202,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-48.7568828936</y>
+            <x>-1.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10222,15 +10222,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-49.2568828936</y>
+            <x>-1.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10242,15 +10242,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-49.7568828936</y>
+            <x>-1.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10262,15 +10262,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-50.2568828936</y>
+            <x>-1.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10282,15 +10282,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-50.7568828936</y>
+            <x>-1.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10302,15 +10302,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-51.2568828936</y>
+            <x>-1.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10322,15 +10322,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-51.7568828936</y>
+            <x>-1.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10342,15 +10342,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-52.2568828936</y>
+            <x>-1.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10362,15 +10362,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-52.7568828936</y>
+            <x>-1.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10382,15 +10382,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-53.2568828936</y>
+            <x>-1.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10402,15 +10402,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-53.7568828936</y>
+            <x>-1.0600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10422,15 +10422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-54.2568828936</y>
+            <x>-1.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10442,15 +10442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-54.7568828936</y>
+            <x>-0.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10462,15 +10462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-55.2568828936</y>
+            <x>-0.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10482,15 +10482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-55.7568828936</y>
+            <x>-0.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10502,15 +10502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-56.2568828936</y>
+            <x>-0.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10522,15 +10522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-56.7568828936</y>
+            <x>-0.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10542,15 +10542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-57.2568828936</y>
+            <x>-0.7800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10562,15 +10562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-57.7568828936</y>
+            <x>-0.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10582,15 +10582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-58.2568828936</y>
+            <x>-0.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10602,15 +10602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-58.7568828936</y>
+            <x>-0.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10622,15 +10622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-59.2568828936</y>
+            <x>-0.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10642,15 +10642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-59.7568828936</y>
+            <x>-0.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10662,15 +10662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-60.2568828936</y>
+            <x>-0.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10682,15 +10682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-60.7568828936</y>
+            <x>-0.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10702,15 +10702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-61.2568828936</y>
+            <x>-0.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10722,15 +10722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-61.7568828936</y>
+            <x>-0.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10742,15 +10742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-62.2568828936</y>
+            <x>-0.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10762,15 +10762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-62.7568828936</y>
+            <x>-0.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10782,15 +10782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-63.2568828936</y>
+            <x>-0.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10802,15 +10802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-63.7568828936</y>
+            <x>-0.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10822,15 +10822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-64.2568828936</y>
+            <x>-0.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10842,15 +10842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-64.7568828936</y>
+            <x>-0.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10862,15 +10862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-65.2568828936</y>
+            <x>-0.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10882,15 +10882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-65.7568828936</y>
+            <x>-0.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10902,15 +10902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-66.2568828936</y>
+            <x>-0.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10922,15 +10922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-66.7568828936</y>
+            <x>-0.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10942,15 +10942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-67.2568828936</y>
+            <x>0.0200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10962,15 +10962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-67.7568828936</y>
+            <x>0.0600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10982,15 +10982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-68.2568828936</y>
+            <x>0.1000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11002,15 +11002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-68.7568828936</y>
+            <x>0.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11022,15 +11022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-69.2568828936</y>
+            <x>0.1800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11042,15 +11042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-69.7568828936</y>
+            <x>0.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11062,15 +11062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-70.2568828936</y>
+            <x>0.2600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11082,15 +11082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-70.7568828936</y>
+            <x>0.3000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11102,15 +11102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-71.2568828936</y>
+            <x>0.3400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11122,15 +11122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-71.7568828936</y>
+            <x>0.3800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11142,15 +11142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-72.2568828936</y>
+            <x>0.4200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11162,15 +11162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-72.7568828936</y>
+            <x>0.4600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11182,15 +11182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-73.2568828936</y>
+            <x>0.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>

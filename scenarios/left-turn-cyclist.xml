@@ -7175,7 +7175,7 @@
       </time>
       <position>
         <point>
-          <x>-31.75</x>
+          <x>-7.5</x>
           <y>-1.75</y>
         </point>
       </position>
@@ -7183,7 +7183,7 @@
         <exact>0.0</exact>
       </orientation>
       <velocity>
-        <exact>5.0</exact>
+        <exact>0.4</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -7202,12 +7202,12 @@
         </time>
         <position>
           <point>
-            <x>-31.25</x>
+            <x>-7.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7222,12 +7222,12 @@
         </time>
         <position>
           <point>
-            <x>-30.75</x>
+            <x>-7.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7242,12 +7242,12 @@
         </time>
         <position>
           <point>
-            <x>-30.25</x>
+            <x>-7.3800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7262,12 +7262,12 @@
         </time>
         <position>
           <point>
-            <x>-29.75</x>
+            <x>-7.3400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7282,12 +7282,12 @@
         </time>
         <position>
           <point>
-            <x>-29.25</x>
+            <x>-7.2999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7302,12 +7302,12 @@
         </time>
         <position>
           <point>
-            <x>-28.75</x>
+            <x>-7.2599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7322,12 +7322,12 @@
         </time>
         <position>
           <point>
-            <x>-28.25</x>
+            <x>-7.2199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7342,12 +7342,12 @@
         </time>
         <position>
           <point>
-            <x>-27.75</x>
+            <x>-7.18</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7362,12 +7362,12 @@
         </time>
         <position>
           <point>
-            <x>-27.25</x>
+            <x>-7.1400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7382,12 +7382,12 @@
         </time>
         <position>
           <point>
-            <x>-26.75</x>
+            <x>-7.1000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7402,12 +7402,12 @@
         </time>
         <position>
           <point>
-            <x>-26.25</x>
+            <x>-7.0600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7422,12 +7422,12 @@
         </time>
         <position>
           <point>
-            <x>-25.75</x>
+            <x>-7.0200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7442,12 +7442,12 @@
         </time>
         <position>
           <point>
-            <x>-25.25</x>
+            <x>-6.9799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7462,12 +7462,12 @@
         </time>
         <position>
           <point>
-            <x>-24.75</x>
+            <x>-6.9399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7482,12 +7482,12 @@
         </time>
         <position>
           <point>
-            <x>-24.25</x>
+            <x>-6.8999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7502,12 +7502,12 @@
         </time>
         <position>
           <point>
-            <x>-23.75</x>
+            <x>-6.8599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7522,12 +7522,12 @@
         </time>
         <position>
           <point>
-            <x>-23.25</x>
+            <x>-6.82</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7542,12 +7542,12 @@
         </time>
         <position>
           <point>
-            <x>-22.75</x>
+            <x>-6.7800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7562,12 +7562,12 @@
         </time>
         <position>
           <point>
-            <x>-22.25</x>
+            <x>-6.7400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7582,12 +7582,12 @@
         </time>
         <position>
           <point>
-            <x>-21.75</x>
+            <x>-6.7000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7602,12 +7602,12 @@
         </time>
         <position>
           <point>
-            <x>-21.25</x>
+            <x>-6.6599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7622,12 +7622,12 @@
         </time>
         <position>
           <point>
-            <x>-20.75</x>
+            <x>-6.6199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7642,12 +7642,12 @@
         </time>
         <position>
           <point>
-            <x>-20.25</x>
+            <x>-6.5799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7662,12 +7662,12 @@
         </time>
         <position>
           <point>
-            <x>-19.75</x>
+            <x>-6.5399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7682,12 +7682,12 @@
         </time>
         <position>
           <point>
-            <x>-19.25</x>
+            <x>-6.5</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7702,12 +7702,12 @@
         </time>
         <position>
           <point>
-            <x>-18.75</x>
+            <x>-6.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7722,12 +7722,12 @@
         </time>
         <position>
           <point>
-            <x>-18.25</x>
+            <x>-6.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7742,12 +7742,12 @@
         </time>
         <position>
           <point>
-            <x>-17.75</x>
+            <x>-6.3800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7762,12 +7762,12 @@
         </time>
         <position>
           <point>
-            <x>-17.25</x>
+            <x>-6.3399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7782,12 +7782,12 @@
         </time>
         <position>
           <point>
-            <x>-16.75</x>
+            <x>-6.2999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7802,12 +7802,12 @@
         </time>
         <position>
           <point>
-            <x>-16.25</x>
+            <x>-6.2599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7822,12 +7822,12 @@
         </time>
         <position>
           <point>
-            <x>-15.75</x>
+            <x>-6.2199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7842,12 +7842,12 @@
         </time>
         <position>
           <point>
-            <x>-15.25</x>
+            <x>-6.18</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7862,12 +7862,12 @@
         </time>
         <position>
           <point>
-            <x>-14.75</x>
+            <x>-6.1400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7882,12 +7882,12 @@
         </time>
         <position>
           <point>
-            <x>-14.25</x>
+            <x>-6.1000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7902,12 +7902,12 @@
         </time>
         <position>
           <point>
-            <x>-13.75</x>
+            <x>-6.0600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7922,12 +7922,12 @@
         </time>
         <position>
           <point>
-            <x>-13.25</x>
+            <x>-6.0199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7942,12 +7942,12 @@
         </time>
         <position>
           <point>
-            <x>-12.75</x>
+            <x>-5.9799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7962,12 +7962,12 @@
         </time>
         <position>
           <point>
-            <x>-12.25</x>
+            <x>-5.9399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -7982,12 +7982,12 @@
         </time>
         <position>
           <point>
-            <x>-11.75</x>
+            <x>-5.8999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8002,12 +8002,12 @@
         </time>
         <position>
           <point>
-            <x>-11.25</x>
+            <x>-5.8599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8022,12 +8022,12 @@
         </time>
         <position>
           <point>
-            <x>-10.75</x>
+            <x>-5.82</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8042,12 +8042,12 @@
         </time>
         <position>
           <point>
-            <x>-10.25</x>
+            <x>-5.7800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8062,12 +8062,12 @@
         </time>
         <position>
           <point>
-            <x>-9.75</x>
+            <x>-5.7400000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8082,12 +8082,12 @@
         </time>
         <position>
           <point>
-            <x>-9.25</x>
+            <x>-5.6999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8102,12 +8102,12 @@
         </time>
         <position>
           <point>
-            <x>-8.75</x>
+            <x>-5.6599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8122,12 +8122,12 @@
         </time>
         <position>
           <point>
-            <x>-8.25</x>
+            <x>-5.6199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8142,12 +8142,12 @@
         </time>
         <position>
           <point>
-            <x>-7.75</x>
+            <x>-5.5799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8162,12 +8162,12 @@
         </time>
         <position>
           <point>
-            <x>-7.25</x>
+            <x>-5.5399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8182,12 +8182,12 @@
         </time>
         <position>
           <point>
-            <x>-6.75</x>
+            <x>-5.5</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8202,12 +8202,12 @@
         </time>
         <position>
           <point>
-            <x>-6.25</x>
+            <x>-5.4600000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8222,12 +8222,12 @@
         </time>
         <position>
           <point>
-            <x>-5.75</x>
+            <x>-5.4200000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -8242,15 +8242,15 @@
         </time>
         <position>
           <point>
-            <x>-5.25</x>
+            <x>-5.3799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.0476197530</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8262,15 +8262,15 @@
         </time>
         <position>
           <point>
-            <x>-4.7512866480</x>
-            <y>-1.7857579592</y>
+            <x>-5.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.1429785945</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8282,15 +8282,15 @@
         </time>
         <position>
           <point>
-            <x>-4.2627635191</x>
-            <y>-1.8922119241</y>
+            <x>-5.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.2859571890</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8302,15 +8302,15 @@
         </time>
         <position>
           <point>
-            <x>-3.7943999169</x>
-            <y>-2.0671876398</y>
+            <x>-5.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.4289357835</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8322,15 +8322,15 @@
         </time>
         <position>
           <point>
-            <x>-3.3557534879</x>
-            <y>-2.3071125494</y>
+            <x>-5.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.5719143780</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8342,15 +8342,15 @@
         </time>
         <position>
           <point>
-            <x>-2.9557751853</x>
-            <y>-2.6070887355</y>
+            <x>-5.18</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.7148929725</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8362,15 +8362,15 @@
         </time>
         <position>
           <point>
-            <x>-2.6026266182</x>
-            <y>-2.9609929076</y>
+            <x>-5.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-0.8578715671</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8382,15 +8382,15 @@
         </time>
         <position>
           <point>
-            <x>-2.3035135133</x>
-            <y>-3.3616013932</y>
+            <x>-5.1000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.0008501616</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8402,15 +8402,15 @@
         </time>
         <position>
           <point>
-            <x>-2.0645386891</x>
-            <y>-3.8007375819</y>
+            <x>-5.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.1438287561</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8422,15 +8422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.8905775397</x>
-            <y>-4.2694388130</y>
+            <x>-5.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.2868073506</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8442,15 +8442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7851785715</x>
-            <y>-4.7581392995</y>
+            <x>-4.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.4297859451</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8462,15 +8462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-5.2568828936</y>
+            <x>-4.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5238320971</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8482,15 +8482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-5.7568828936</y>
+            <x>-4.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8502,15 +8502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.2568828936</y>
+            <x>-4.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8522,15 +8522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-6.7568828936</y>
+            <x>-4.82</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8542,15 +8542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-7.2568828936</y>
+            <x>-4.7800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8562,15 +8562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-7.7568828936</y>
+            <x>-4.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8582,15 +8582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-8.2568828936</y>
+            <x>-4.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8602,15 +8602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-8.7568828936</y>
+            <x>-4.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8622,15 +8622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-9.2568828936</y>
+            <x>-4.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8642,15 +8642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-9.7568828936</y>
+            <x>-4.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8662,15 +8662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-10.2568828936</y>
+            <x>-4.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8682,15 +8682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-10.7568828936</y>
+            <x>-4.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8702,15 +8702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-11.2568828936</y>
+            <x>-4.4600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8722,15 +8722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-11.7568828936</y>
+            <x>-4.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8742,15 +8742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-12.2568828936</y>
+            <x>-4.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8762,15 +8762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-12.7568828936</y>
+            <x>-4.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8782,15 +8782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-13.2568828936</y>
+            <x>-4.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8802,15 +8802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-13.7568828936</y>
+            <x>-4.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8822,15 +8822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-14.2568828936</y>
+            <x>-4.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8842,15 +8842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-14.7568828936</y>
+            <x>-4.18</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8862,15 +8862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-15.2568828936</y>
+            <x>-4.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8882,15 +8882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-15.7568828936</y>
+            <x>-4.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8902,15 +8902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-16.2568828936</y>
+            <x>-4.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8922,15 +8922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-16.7568828936</y>
+            <x>-4.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8942,15 +8942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-17.2568828936</y>
+            <x>-3.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8962,15 +8962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-17.7568828936</y>
+            <x>-3.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -8982,15 +8982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-18.2568828936</y>
+            <x>-3.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9002,15 +9002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-18.7568828936</y>
+            <x>-3.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9022,15 +9022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.2568828936</y>
+            <x>-3.8200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9042,15 +9042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.7568828936</y>
+            <x>-3.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9062,15 +9062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.2568828936</y>
+            <x>-3.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9082,15 +9082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.7568828936</y>
+            <x>-3.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9102,15 +9102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.2568828936</y>
+            <x>-3.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9122,15 +9122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.7568828936</y>
+            <x>-3.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9142,15 +9142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.2568828936</y>
+            <x>-3.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9162,15 +9162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.7568828936</y>
+            <x>-3.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9182,15 +9182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.2568828936</y>
+            <x>-3.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9202,15 +9202,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.7568828936</y>
+            <x>-3.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9222,15 +9222,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.2568828936</y>
+            <x>-3.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9242,15 +9242,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.7568828936</y>
+            <x>-3.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9262,15 +9262,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.2568828936</y>
+            <x>-3.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9282,15 +9282,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.7568828936</y>
+            <x>-3.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9302,15 +9302,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.2568828936</y>
+            <x>-3.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9322,15 +9322,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.7568828936</y>
+            <x>-3.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9342,15 +9342,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.2568828936</y>
+            <x>-3.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9362,15 +9362,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.7568828936</y>
+            <x>-3.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9382,15 +9382,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.2568828936</y>
+            <x>-3.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9402,15 +9402,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.7568828936</y>
+            <x>-3.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9422,15 +9422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.2568828936</y>
+            <x>-3.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9442,15 +9442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.7568828936</y>
+            <x>-2.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9462,15 +9462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-30.2568828936</y>
+            <x>-2.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9482,15 +9482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-30.7568828936</y>
+            <x>-2.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9502,15 +9502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-31.2568828936</y>
+            <x>-2.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9522,15 +9522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-31.7568828936</y>
+            <x>-2.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9542,15 +9542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-32.2568828936</y>
+            <x>-2.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9562,15 +9562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-32.7568828936</y>
+            <x>-2.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9582,15 +9582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-33.2568828936</y>
+            <x>-2.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9602,15 +9602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-33.7568828936</y>
+            <x>-2.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9622,15 +9622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-34.2568828936</y>
+            <x>-2.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9642,15 +9642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-34.7568828936</y>
+            <x>-2.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9662,15 +9662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-35.2568828936</y>
+            <x>-2.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9682,15 +9682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-35.7568828936</y>
+            <x>-2.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9702,15 +9702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-36.2568828936</y>
+            <x>-2.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9722,15 +9722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-36.7568828936</y>
+            <x>-2.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9742,15 +9742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-37.2568828936</y>
+            <x>-2.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9762,15 +9762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-37.7568828936</y>
+            <x>-2.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9782,15 +9782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-38.2568828936</y>
+            <x>-2.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9802,15 +9802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-38.7568828936</y>
+            <x>-2.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9822,15 +9822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-39.2568828936</y>
+            <x>-2.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9842,15 +9842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-39.7568828936</y>
+            <x>-2.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9862,15 +9862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-40.2568828936</y>
+            <x>-2.1399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9882,15 +9882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-40.7568828936</y>
+            <x>-2.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9902,15 +9902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-41.2568828936</y>
+            <x>-2.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9922,15 +9922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-41.7568828936</y>
+            <x>-2.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9942,15 +9942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-42.2568828936</y>
+            <x>-1.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9962,15 +9962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-42.7568828936</y>
+            <x>-1.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -9982,15 +9982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-43.2568828936</y>
+            <x>-1.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10002,15 +10002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-43.7568828936</y>
+            <x>-1.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10022,15 +10022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-44.2568828936</y>
+            <x>-1.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10042,15 +10042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-44.7568828936</y>
+            <x>-1.7799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10062,15 +10062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-45.2568828936</y>
+            <x>-1.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10082,15 +10082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-45.7568828936</y>
+            <x>-1.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10102,15 +10102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-46.2568828936</y>
+            <x>-1.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10122,15 +10122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-46.7568828936</y>
+            <x>-1.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10142,15 +10142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-47.2568828936</y>
+            <x>-1.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10162,15 +10162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-47.7568828936</y>
+            <x>-1.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10182,15 +10182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-48.2568828936</y>
+            <x>-1.4999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10202,15 +10202,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-48.7568828936</y>
+            <x>-1.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10222,15 +10222,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-49.2568828936</y>
+            <x>-1.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10242,15 +10242,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-49.7568828936</y>
+            <x>-1.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10262,15 +10262,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-50.2568828936</y>
+            <x>-1.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10282,15 +10282,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-50.7568828936</y>
+            <x>-1.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10302,15 +10302,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-51.2568828936</y>
+            <x>-1.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10322,15 +10322,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-51.7568828936</y>
+            <x>-1.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10342,15 +10342,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-52.2568828936</y>
+            <x>-1.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10362,15 +10362,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-52.7568828936</y>
+            <x>-1.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10382,15 +10382,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-53.2568828936</y>
+            <x>-1.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10402,15 +10402,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-53.7568828936</y>
+            <x>-1.0600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10422,15 +10422,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-54.2568828936</y>
+            <x>-1.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10442,15 +10442,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-54.7568828936</y>
+            <x>-0.9799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10462,15 +10462,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-55.2568828936</y>
+            <x>-0.9399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10482,15 +10482,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-55.7568828936</y>
+            <x>-0.8999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10502,15 +10502,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-56.2568828936</y>
+            <x>-0.8599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10522,15 +10522,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-56.7568828936</y>
+            <x>-0.8199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10542,15 +10542,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-57.2568828936</y>
+            <x>-0.7800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10562,15 +10562,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-57.7568828936</y>
+            <x>-0.7399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10582,15 +10582,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-58.2568828936</y>
+            <x>-0.6999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10602,15 +10602,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-58.7568828936</y>
+            <x>-0.6599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10622,15 +10622,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-59.2568828936</y>
+            <x>-0.6199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10642,15 +10642,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-59.7568828936</y>
+            <x>-0.5799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10662,15 +10662,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-60.2568828936</y>
+            <x>-0.5399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10682,15 +10682,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-60.7568828936</y>
+            <x>-0.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10702,15 +10702,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-61.2568828936</y>
+            <x>-0.4599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10722,15 +10722,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-61.7568828936</y>
+            <x>-0.4199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10742,15 +10742,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-62.2568828936</y>
+            <x>-0.3799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10762,15 +10762,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-62.7568828936</y>
+            <x>-0.3399999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10782,15 +10782,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-63.2568828936</y>
+            <x>-0.2999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10802,15 +10802,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-63.7568828936</y>
+            <x>-0.2599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10822,15 +10822,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-64.2568828936</y>
+            <x>-0.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10842,15 +10842,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-64.7568828936</y>
+            <x>-0.1799999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10862,15 +10862,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-65.2568828936</y>
+            <x>-0.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10882,15 +10882,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-65.7568828936</y>
+            <x>-0.0999999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10902,15 +10902,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-66.2568828936</y>
+            <x>-0.0599999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10922,15 +10922,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-66.7568828936</y>
+            <x>-0.0199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10942,15 +10942,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-67.2568828936</y>
+            <x>0.0200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10962,15 +10962,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-67.7568828936</y>
+            <x>0.0600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -10982,15 +10982,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-68.2568828936</y>
+            <x>0.1000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11002,15 +11002,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-68.7568828936</y>
+            <x>0.1400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11022,15 +11022,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-69.2568828936</y>
+            <x>0.1800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11042,15 +11042,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-69.7568828936</y>
+            <x>0.2199999999</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11062,15 +11062,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-70.2568828936</y>
+            <x>0.2600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11082,15 +11082,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-70.7568828936</y>
+            <x>0.3000000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11102,15 +11102,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-71.2568828936</y>
+            <x>0.3400000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11122,15 +11122,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-71.7568828936</y>
+            <x>0.3800000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11142,15 +11142,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-72.2568828936</y>
+            <x>0.4200000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11162,15 +11162,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-72.7568828936</y>
+            <x>0.4600000000</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11182,15 +11182,15 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-73.2568828936</y>
+            <x>0.5</x>
+            <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>5.0</exact>
+          <exact>0.4</exact>
         </velocity>
         <orientation>
-          <exact>-1.5707963267</exact>
+          <exact>0.0</exact>
         </orientation>
         <acceleration>
           <exact>0.0</exact>
@@ -11213,15 +11213,15 @@
       </time>
       <position>
         <point>
-          <x>-36.09</x>
-          <y>-1.05</y>
+          <x>-45.7024758544</x>
+          <y>-0.3999999999</y>
         </point>
       </position>
       <orientation>
         <exact>0.0</exact>
       </orientation>
       <velocity>
-        <exact>6.0</exact>
+        <exact>7.0</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -11240,12 +11240,12 @@
         </time>
         <position>
           <point>
-            <x>-35.49</x>
-            <y>-1.05</y>
+            <x>-45.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11260,12 +11260,12 @@
         </time>
         <position>
           <point>
-            <x>-34.89</x>
-            <y>-1.05</y>
+            <x>-44.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11280,12 +11280,12 @@
         </time>
         <position>
           <point>
-            <x>-34.2900000000</x>
-            <y>-1.05</y>
+            <x>-43.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11300,12 +11300,12 @@
         </time>
         <position>
           <point>
-            <x>-33.6900000000</x>
-            <y>-1.05</y>
+            <x>-42.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11320,12 +11320,12 @@
         </time>
         <position>
           <point>
-            <x>-33.09</x>
-            <y>-1.05</y>
+            <x>-42.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11340,12 +11340,12 @@
         </time>
         <position>
           <point>
-            <x>-32.49</x>
-            <y>-1.05</y>
+            <x>-41.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11360,12 +11360,12 @@
         </time>
         <position>
           <point>
-            <x>-31.89</x>
-            <y>-1.05</y>
+            <x>-40.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11380,12 +11380,12 @@
         </time>
         <position>
           <point>
-            <x>-31.2900000000</x>
-            <y>-1.05</y>
+            <x>-40.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11400,12 +11400,12 @@
         </time>
         <position>
           <point>
-            <x>-30.6900000000</x>
-            <y>-1.05</y>
+            <x>-39.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11420,12 +11420,12 @@
         </time>
         <position>
           <point>
-            <x>-30.0900000000</x>
-            <y>-1.05</y>
+            <x>-38.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11440,12 +11440,12 @@
         </time>
         <position>
           <point>
-            <x>-29.4900000000</x>
-            <y>-1.05</y>
+            <x>-38.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11460,12 +11460,12 @@
         </time>
         <position>
           <point>
-            <x>-28.89</x>
-            <y>-1.05</y>
+            <x>-37.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11480,12 +11480,12 @@
         </time>
         <position>
           <point>
-            <x>-28.2900000000</x>
-            <y>-1.05</y>
+            <x>-36.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11500,12 +11500,12 @@
         </time>
         <position>
           <point>
-            <x>-27.6900000000</x>
-            <y>-1.05</y>
+            <x>-35.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11520,12 +11520,12 @@
         </time>
         <position>
           <point>
-            <x>-27.0900000000</x>
-            <y>-1.05</y>
+            <x>-35.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11540,12 +11540,12 @@
         </time>
         <position>
           <point>
-            <x>-26.4900000000</x>
-            <y>-1.05</y>
+            <x>-34.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11560,12 +11560,12 @@
         </time>
         <position>
           <point>
-            <x>-25.8900000000</x>
-            <y>-1.05</y>
+            <x>-33.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11580,12 +11580,12 @@
         </time>
         <position>
           <point>
-            <x>-25.2900000000</x>
-            <y>-1.05</y>
+            <x>-33.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11600,12 +11600,12 @@
         </time>
         <position>
           <point>
-            <x>-24.6900000000</x>
-            <y>-1.05</y>
+            <x>-32.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11620,12 +11620,12 @@
         </time>
         <position>
           <point>
-            <x>-24.0900000000</x>
-            <y>-1.05</y>
+            <x>-31.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11640,12 +11640,12 @@
         </time>
         <position>
           <point>
-            <x>-23.4900000000</x>
-            <y>-1.05</y>
+            <x>-31.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11660,12 +11660,12 @@
         </time>
         <position>
           <point>
-            <x>-22.8900000000</x>
-            <y>-1.05</y>
+            <x>-30.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11680,12 +11680,12 @@
         </time>
         <position>
           <point>
-            <x>-22.2900000000</x>
-            <y>-1.05</y>
+            <x>-29.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11700,12 +11700,12 @@
         </time>
         <position>
           <point>
-            <x>-21.6900000000</x>
-            <y>-1.05</y>
+            <x>-28.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11720,12 +11720,12 @@
         </time>
         <position>
           <point>
-            <x>-21.0900000000</x>
-            <y>-1.05</y>
+            <x>-28.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11740,12 +11740,12 @@
         </time>
         <position>
           <point>
-            <x>-20.4900000000</x>
-            <y>-1.05</y>
+            <x>-27.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11760,12 +11760,12 @@
         </time>
         <position>
           <point>
-            <x>-19.8900000000</x>
-            <y>-1.05</y>
+            <x>-26.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11780,12 +11780,12 @@
         </time>
         <position>
           <point>
-            <x>-19.2900000000</x>
-            <y>-1.05</y>
+            <x>-26.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11800,12 +11800,12 @@
         </time>
         <position>
           <point>
-            <x>-18.6900000000</x>
-            <y>-1.05</y>
+            <x>-25.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11820,12 +11820,12 @@
         </time>
         <position>
           <point>
-            <x>-18.0900000000</x>
-            <y>-1.05</y>
+            <x>-24.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11840,12 +11840,12 @@
         </time>
         <position>
           <point>
-            <x>-17.4900000000</x>
-            <y>-1.05</y>
+            <x>-24.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11860,12 +11860,12 @@
         </time>
         <position>
           <point>
-            <x>-16.89</x>
-            <y>-1.05</y>
+            <x>-23.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11880,12 +11880,12 @@
         </time>
         <position>
           <point>
-            <x>-16.29</x>
-            <y>-1.05</y>
+            <x>-22.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11900,12 +11900,12 @@
         </time>
         <position>
           <point>
-            <x>-15.6899999999</x>
-            <y>-1.05</y>
+            <x>-21.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11920,12 +11920,12 @@
         </time>
         <position>
           <point>
-            <x>-15.0899999999</x>
-            <y>-1.05</y>
+            <x>-21.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11940,12 +11940,12 @@
         </time>
         <position>
           <point>
-            <x>-14.4899999999</x>
-            <y>-1.05</y>
+            <x>-20.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11960,12 +11960,12 @@
         </time>
         <position>
           <point>
-            <x>-13.8899999999</x>
-            <y>-1.05</y>
+            <x>-19.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11980,12 +11980,12 @@
         </time>
         <position>
           <point>
-            <x>-13.2899999999</x>
-            <y>-1.05</y>
+            <x>-19.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12000,12 +12000,12 @@
         </time>
         <position>
           <point>
-            <x>-12.6899999999</x>
-            <y>-1.05</y>
+            <x>-18.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12020,12 +12020,12 @@
         </time>
         <position>
           <point>
-            <x>-12.0899999999</x>
-            <y>-1.05</y>
+            <x>-17.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12040,12 +12040,12 @@
         </time>
         <position>
           <point>
-            <x>-11.4899999999</x>
-            <y>-1.05</y>
+            <x>-17.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12060,12 +12060,12 @@
         </time>
         <position>
           <point>
-            <x>-10.8899999999</x>
-            <y>-1.05</y>
+            <x>-16.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12080,12 +12080,12 @@
         </time>
         <position>
           <point>
-            <x>-10.2899999999</x>
-            <y>-1.05</y>
+            <x>-15.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12100,12 +12100,12 @@
         </time>
         <position>
           <point>
-            <x>-9.6899999999</x>
-            <y>-1.05</y>
+            <x>-14.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12120,12 +12120,12 @@
         </time>
         <position>
           <point>
-            <x>-9.0899999999</x>
-            <y>-1.05</y>
+            <x>-14.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12140,12 +12140,12 @@
         </time>
         <position>
           <point>
-            <x>-8.4899999999</x>
-            <y>-1.05</y>
+            <x>-13.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12160,12 +12160,12 @@
         </time>
         <position>
           <point>
-            <x>-7.8899999999</x>
-            <y>-1.05</y>
+            <x>-12.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12180,12 +12180,12 @@
         </time>
         <position>
           <point>
-            <x>-7.2899999999</x>
-            <y>-1.05</y>
+            <x>-12.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12200,12 +12200,12 @@
         </time>
         <position>
           <point>
-            <x>-6.6899999999</x>
-            <y>-1.05</y>
+            <x>-11.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12220,12 +12220,12 @@
         </time>
         <position>
           <point>
-            <x>-6.0899999999</x>
-            <y>-1.05</y>
+            <x>-10.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12240,12 +12240,12 @@
         </time>
         <position>
           <point>
-            <x>-5.4899999999</x>
-            <y>-1.05</y>
+            <x>-10.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12260,12 +12260,12 @@
         </time>
         <position>
           <point>
-            <x>-4.8899999999</x>
-            <y>-1.05</y>
+            <x>-9.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12280,12 +12280,12 @@
         </time>
         <position>
           <point>
-            <x>-4.2899999999</x>
-            <y>-1.05</y>
+            <x>-8.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12300,12 +12300,12 @@
         </time>
         <position>
           <point>
-            <x>-3.6899999999</x>
-            <y>-1.05</y>
+            <x>-7.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12320,12 +12320,12 @@
         </time>
         <position>
           <point>
-            <x>-3.0899999999</x>
-            <y>-1.05</y>
+            <x>-7.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12340,12 +12340,12 @@
         </time>
         <position>
           <point>
-            <x>-2.4899999999</x>
-            <y>-1.05</y>
+            <x>-6.5024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12360,12 +12360,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8899999999</x>
-            <y>-1.05</y>
+            <x>-5.8024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12380,12 +12380,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2899999999</x>
-            <y>-1.05</y>
+            <x>-5.1024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12400,12 +12400,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6899999999</x>
-            <y>-1.05</y>
+            <x>-4.4024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12420,12 +12420,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0899999999</x>
-            <y>-1.05</y>
+            <x>-3.7024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12440,12 +12440,12 @@
         </time>
         <position>
           <point>
-            <x>0.5100000000</x>
-            <y>-1.05</y>
+            <x>-3.0024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12460,12 +12460,12 @@
         </time>
         <position>
           <point>
-            <x>1.1100000000</x>
-            <y>-1.05</y>
+            <x>-2.3024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12480,12 +12480,12 @@
         </time>
         <position>
           <point>
-            <x>1.7100000000</x>
-            <y>-1.05</y>
+            <x>-1.6024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12500,12 +12500,12 @@
         </time>
         <position>
           <point>
-            <x>2.3100000000</x>
-            <y>-1.05</y>
+            <x>-0.9024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12520,12 +12520,12 @@
         </time>
         <position>
           <point>
-            <x>2.9100000000</x>
-            <y>-1.05</y>
+            <x>-0.2024758544</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12540,12 +12540,12 @@
         </time>
         <position>
           <point>
-            <x>3.5100000000</x>
-            <y>-1.05</y>
+            <x>0.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12560,12 +12560,12 @@
         </time>
         <position>
           <point>
-            <x>4.1100000000</x>
-            <y>-1.05</y>
+            <x>1.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12580,12 +12580,12 @@
         </time>
         <position>
           <point>
-            <x>4.7100000000</x>
-            <y>-1.05</y>
+            <x>1.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12600,12 +12600,12 @@
         </time>
         <position>
           <point>
-            <x>5.3100000000</x>
-            <y>-1.05</y>
+            <x>2.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12620,12 +12620,12 @@
         </time>
         <position>
           <point>
-            <x>5.9100000000</x>
-            <y>-1.05</y>
+            <x>3.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12640,12 +12640,12 @@
         </time>
         <position>
           <point>
-            <x>6.5100000000</x>
-            <y>-1.05</y>
+            <x>3.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12660,12 +12660,12 @@
         </time>
         <position>
           <point>
-            <x>7.1100000000</x>
-            <y>-1.05</y>
+            <x>4.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12680,12 +12680,12 @@
         </time>
         <position>
           <point>
-            <x>7.7100000000</x>
-            <y>-1.05</y>
+            <x>5.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12700,12 +12700,12 @@
         </time>
         <position>
           <point>
-            <x>8.3100000000</x>
-            <y>-1.05</y>
+            <x>6.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12720,12 +12720,12 @@
         </time>
         <position>
           <point>
-            <x>8.9100000000</x>
-            <y>-1.05</y>
+            <x>6.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12740,12 +12740,12 @@
         </time>
         <position>
           <point>
-            <x>9.5100000000</x>
-            <y>-1.05</y>
+            <x>7.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12760,12 +12760,12 @@
         </time>
         <position>
           <point>
-            <x>10.1100000000</x>
-            <y>-1.05</y>
+            <x>8.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12780,12 +12780,12 @@
         </time>
         <position>
           <point>
-            <x>10.7100000000</x>
-            <y>-1.05</y>
+            <x>8.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12800,12 +12800,12 @@
         </time>
         <position>
           <point>
-            <x>11.3100000000</x>
-            <y>-1.05</y>
+            <x>9.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12820,12 +12820,12 @@
         </time>
         <position>
           <point>
-            <x>11.9100000000</x>
-            <y>-1.05</y>
+            <x>10.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12840,12 +12840,12 @@
         </time>
         <position>
           <point>
-            <x>12.5100000000</x>
-            <y>-1.05</y>
+            <x>10.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12860,12 +12860,12 @@
         </time>
         <position>
           <point>
-            <x>13.1100000000</x>
-            <y>-1.05</y>
+            <x>11.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12880,12 +12880,12 @@
         </time>
         <position>
           <point>
-            <x>13.7100000000</x>
-            <y>-1.05</y>
+            <x>12.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12900,12 +12900,12 @@
         </time>
         <position>
           <point>
-            <x>14.3100000000</x>
-            <y>-1.05</y>
+            <x>13.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12920,12 +12920,12 @@
         </time>
         <position>
           <point>
-            <x>14.9100000000</x>
-            <y>-1.05</y>
+            <x>13.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12940,12 +12940,12 @@
         </time>
         <position>
           <point>
-            <x>15.5100000000</x>
-            <y>-1.05</y>
+            <x>14.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12960,12 +12960,12 @@
         </time>
         <position>
           <point>
-            <x>16.1100000000</x>
-            <y>-1.05</y>
+            <x>15.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12980,12 +12980,12 @@
         </time>
         <position>
           <point>
-            <x>16.7100000000</x>
-            <y>-1.05</y>
+            <x>15.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13000,12 +13000,12 @@
         </time>
         <position>
           <point>
-            <x>17.3100000000</x>
-            <y>-1.05</y>
+            <x>16.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13020,12 +13020,12 @@
         </time>
         <position>
           <point>
-            <x>17.9100000000</x>
-            <y>-1.05</y>
+            <x>17.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13040,12 +13040,12 @@
         </time>
         <position>
           <point>
-            <x>18.5100000000</x>
-            <y>-1.05</y>
+            <x>17.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13060,12 +13060,12 @@
         </time>
         <position>
           <point>
-            <x>19.1100000000</x>
-            <y>-1.05</y>
+            <x>18.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13080,12 +13080,12 @@
         </time>
         <position>
           <point>
-            <x>19.7100000000</x>
-            <y>-1.05</y>
+            <x>19.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13100,12 +13100,12 @@
         </time>
         <position>
           <point>
-            <x>20.3100000000</x>
-            <y>-1.05</y>
+            <x>20.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13120,12 +13120,12 @@
         </time>
         <position>
           <point>
-            <x>20.9100000000</x>
-            <y>-1.05</y>
+            <x>20.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13140,12 +13140,12 @@
         </time>
         <position>
           <point>
-            <x>21.5100000000</x>
-            <y>-1.05</y>
+            <x>21.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13160,12 +13160,12 @@
         </time>
         <position>
           <point>
-            <x>22.1100000000</x>
-            <y>-1.05</y>
+            <x>22.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13180,12 +13180,12 @@
         </time>
         <position>
           <point>
-            <x>22.7100000000</x>
-            <y>-1.05</y>
+            <x>22.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13200,12 +13200,12 @@
         </time>
         <position>
           <point>
-            <x>23.3100000000</x>
-            <y>-1.05</y>
+            <x>23.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13220,12 +13220,12 @@
         </time>
         <position>
           <point>
-            <x>23.9100000000</x>
-            <y>-1.05</y>
+            <x>24.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13240,12 +13240,12 @@
         </time>
         <position>
           <point>
-            <x>24.5100000000</x>
-            <y>-1.05</y>
+            <x>24.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13260,12 +13260,12 @@
         </time>
         <position>
           <point>
-            <x>25.1100000000</x>
-            <y>-1.05</y>
+            <x>25.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13280,12 +13280,12 @@
         </time>
         <position>
           <point>
-            <x>25.7100000000</x>
-            <y>-1.05</y>
+            <x>26.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13300,12 +13300,12 @@
         </time>
         <position>
           <point>
-            <x>26.3100000000</x>
-            <y>-1.05</y>
+            <x>27.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13320,12 +13320,12 @@
         </time>
         <position>
           <point>
-            <x>26.9100000000</x>
-            <y>-1.05</y>
+            <x>27.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13340,12 +13340,12 @@
         </time>
         <position>
           <point>
-            <x>27.5100000000</x>
-            <y>-1.05</y>
+            <x>28.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13360,12 +13360,12 @@
         </time>
         <position>
           <point>
-            <x>28.1100000000</x>
-            <y>-1.05</y>
+            <x>29.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13380,12 +13380,12 @@
         </time>
         <position>
           <point>
-            <x>28.7100000000</x>
-            <y>-1.05</y>
+            <x>29.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13400,12 +13400,12 @@
         </time>
         <position>
           <point>
-            <x>29.3100000000</x>
-            <y>-1.05</y>
+            <x>30.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13420,12 +13420,12 @@
         </time>
         <position>
           <point>
-            <x>29.9100000000</x>
-            <y>-1.05</y>
+            <x>31.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13440,12 +13440,12 @@
         </time>
         <position>
           <point>
-            <x>30.5100000000</x>
-            <y>-1.05</y>
+            <x>31.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13460,12 +13460,12 @@
         </time>
         <position>
           <point>
-            <x>31.1100000000</x>
-            <y>-1.05</y>
+            <x>32.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13480,12 +13480,12 @@
         </time>
         <position>
           <point>
-            <x>31.7100000000</x>
-            <y>-1.05</y>
+            <x>33.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13500,12 +13500,12 @@
         </time>
         <position>
           <point>
-            <x>32.3100000000</x>
-            <y>-1.05</y>
+            <x>34.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13520,12 +13520,12 @@
         </time>
         <position>
           <point>
-            <x>32.9100000000</x>
-            <y>-1.05</y>
+            <x>34.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13540,12 +13540,12 @@
         </time>
         <position>
           <point>
-            <x>33.5100000000</x>
-            <y>-1.05</y>
+            <x>35.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13560,12 +13560,12 @@
         </time>
         <position>
           <point>
-            <x>34.1100000000</x>
-            <y>-1.05</y>
+            <x>36.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13580,12 +13580,12 @@
         </time>
         <position>
           <point>
-            <x>34.7100000000</x>
-            <y>-1.05</y>
+            <x>36.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13600,12 +13600,12 @@
         </time>
         <position>
           <point>
-            <x>35.3100000000</x>
-            <y>-1.05</y>
+            <x>37.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13620,12 +13620,12 @@
         </time>
         <position>
           <point>
-            <x>35.9100000000</x>
-            <y>-1.05</y>
+            <x>38.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13640,12 +13640,12 @@
         </time>
         <position>
           <point>
-            <x>36.5100000000</x>
-            <y>-1.05</y>
+            <x>38.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13660,12 +13660,12 @@
         </time>
         <position>
           <point>
-            <x>37.1100000000</x>
-            <y>-1.05</y>
+            <x>39.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13680,12 +13680,12 @@
         </time>
         <position>
           <point>
-            <x>37.7100000000</x>
-            <y>-1.05</y>
+            <x>40.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13700,12 +13700,12 @@
         </time>
         <position>
           <point>
-            <x>38.31</x>
-            <y>-1.05</y>
+            <x>41.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13720,12 +13720,12 @@
         </time>
         <position>
           <point>
-            <x>38.91</x>
-            <y>-1.05</y>
+            <x>41.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13740,12 +13740,12 @@
         </time>
         <position>
           <point>
-            <x>39.5099999999</x>
-            <y>-1.05</y>
+            <x>42.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13760,12 +13760,12 @@
         </time>
         <position>
           <point>
-            <x>40.1099999999</x>
-            <y>-1.05</y>
+            <x>43.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13780,12 +13780,12 @@
         </time>
         <position>
           <point>
-            <x>40.7099999999</x>
-            <y>-1.05</y>
+            <x>43.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13800,12 +13800,12 @@
         </time>
         <position>
           <point>
-            <x>41.3099999999</x>
-            <y>-1.05</y>
+            <x>44.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13820,12 +13820,12 @@
         </time>
         <position>
           <point>
-            <x>41.9099999999</x>
-            <y>-1.05</y>
+            <x>45.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13840,12 +13840,12 @@
         </time>
         <position>
           <point>
-            <x>42.5099999999</x>
-            <y>-1.05</y>
+            <x>45.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13860,12 +13860,12 @@
         </time>
         <position>
           <point>
-            <x>43.1099999999</x>
-            <y>-1.05</y>
+            <x>46.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13880,12 +13880,12 @@
         </time>
         <position>
           <point>
-            <x>43.7099999999</x>
-            <y>-1.05</y>
+            <x>47.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13900,12 +13900,12 @@
         </time>
         <position>
           <point>
-            <x>44.3099999999</x>
-            <y>-1.05</y>
+            <x>48.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13920,12 +13920,12 @@
         </time>
         <position>
           <point>
-            <x>44.9099999999</x>
-            <y>-1.05</y>
+            <x>48.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13940,12 +13940,12 @@
         </time>
         <position>
           <point>
-            <x>45.5099999999</x>
-            <y>-1.05</y>
+            <x>49.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13960,12 +13960,12 @@
         </time>
         <position>
           <point>
-            <x>46.1099999999</x>
-            <y>-1.05</y>
+            <x>50.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13980,12 +13980,12 @@
         </time>
         <position>
           <point>
-            <x>46.7099999999</x>
-            <y>-1.05</y>
+            <x>50.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14000,12 +14000,12 @@
         </time>
         <position>
           <point>
-            <x>47.3099999999</x>
-            <y>-1.05</y>
+            <x>51.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14020,12 +14020,12 @@
         </time>
         <position>
           <point>
-            <x>47.9099999999</x>
-            <y>-1.05</y>
+            <x>52.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14040,12 +14040,12 @@
         </time>
         <position>
           <point>
-            <x>48.5099999999</x>
-            <y>-1.05</y>
+            <x>52.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14060,12 +14060,12 @@
         </time>
         <position>
           <point>
-            <x>49.1099999999</x>
-            <y>-1.05</y>
+            <x>53.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14080,12 +14080,12 @@
         </time>
         <position>
           <point>
-            <x>49.7099999999</x>
-            <y>-1.05</y>
+            <x>54.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14100,12 +14100,12 @@
         </time>
         <position>
           <point>
-            <x>50.3099999999</x>
-            <y>-1.05</y>
+            <x>55.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14120,12 +14120,12 @@
         </time>
         <position>
           <point>
-            <x>50.9099999999</x>
-            <y>-1.05</y>
+            <x>55.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14140,12 +14140,12 @@
         </time>
         <position>
           <point>
-            <x>51.5099999999</x>
-            <y>-1.05</y>
+            <x>56.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14160,12 +14160,12 @@
         </time>
         <position>
           <point>
-            <x>52.1099999999</x>
-            <y>-1.05</y>
+            <x>57.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14180,12 +14180,12 @@
         </time>
         <position>
           <point>
-            <x>52.7099999999</x>
-            <y>-1.05</y>
+            <x>57.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14200,12 +14200,12 @@
         </time>
         <position>
           <point>
-            <x>53.3099999999</x>
-            <y>-1.05</y>
+            <x>58.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14220,12 +14220,12 @@
         </time>
         <position>
           <point>
-            <x>53.9099999999</x>
-            <y>-1.05</y>
+            <x>59.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14240,12 +14240,12 @@
         </time>
         <position>
           <point>
-            <x>54.5099999999</x>
-            <y>-1.05</y>
+            <x>59.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14260,12 +14260,12 @@
         </time>
         <position>
           <point>
-            <x>55.1099999999</x>
-            <y>-1.05</y>
+            <x>60.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14280,12 +14280,12 @@
         </time>
         <position>
           <point>
-            <x>55.7099999999</x>
-            <y>-1.05</y>
+            <x>61.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14300,12 +14300,12 @@
         </time>
         <position>
           <point>
-            <x>56.3099999999</x>
-            <y>-1.05</y>
+            <x>62.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14320,12 +14320,12 @@
         </time>
         <position>
           <point>
-            <x>56.9099999999</x>
-            <y>-1.05</y>
+            <x>62.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14340,12 +14340,12 @@
         </time>
         <position>
           <point>
-            <x>57.5099999999</x>
-            <y>-1.05</y>
+            <x>63.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14360,12 +14360,12 @@
         </time>
         <position>
           <point>
-            <x>58.1099999999</x>
-            <y>-1.05</y>
+            <x>64.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14380,12 +14380,12 @@
         </time>
         <position>
           <point>
-            <x>58.7099999999</x>
-            <y>-1.05</y>
+            <x>64.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14400,12 +14400,12 @@
         </time>
         <position>
           <point>
-            <x>59.3099999999</x>
-            <y>-1.05</y>
+            <x>65.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14420,12 +14420,12 @@
         </time>
         <position>
           <point>
-            <x>59.9099999999</x>
-            <y>-1.05</y>
+            <x>66.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14440,12 +14440,12 @@
         </time>
         <position>
           <point>
-            <x>60.5099999999</x>
-            <y>-1.05</y>
+            <x>66.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14460,12 +14460,12 @@
         </time>
         <position>
           <point>
-            <x>61.1099999999</x>
-            <y>-1.05</y>
+            <x>67.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14480,12 +14480,12 @@
         </time>
         <position>
           <point>
-            <x>61.7099999999</x>
-            <y>-1.05</y>
+            <x>68.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14500,12 +14500,12 @@
         </time>
         <position>
           <point>
-            <x>62.3099999999</x>
-            <y>-1.05</y>
+            <x>69.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14520,12 +14520,12 @@
         </time>
         <position>
           <point>
-            <x>62.9099999999</x>
-            <y>-1.05</y>
+            <x>69.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14540,12 +14540,12 @@
         </time>
         <position>
           <point>
-            <x>63.5099999999</x>
-            <y>-1.05</y>
+            <x>70.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14560,12 +14560,12 @@
         </time>
         <position>
           <point>
-            <x>64.1099999999</x>
-            <y>-1.05</y>
+            <x>71.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14580,12 +14580,12 @@
         </time>
         <position>
           <point>
-            <x>64.7099999999</x>
-            <y>-1.05</y>
+            <x>71.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14600,12 +14600,12 @@
         </time>
         <position>
           <point>
-            <x>65.3099999999</x>
-            <y>-1.05</y>
+            <x>72.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14620,12 +14620,12 @@
         </time>
         <position>
           <point>
-            <x>65.9099999999</x>
-            <y>-1.05</y>
+            <x>73.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14640,12 +14640,12 @@
         </time>
         <position>
           <point>
-            <x>66.5099999999</x>
-            <y>-1.05</y>
+            <x>73.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14660,12 +14660,12 @@
         </time>
         <position>
           <point>
-            <x>67.1099999999</x>
-            <y>-1.05</y>
+            <x>74.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14680,12 +14680,12 @@
         </time>
         <position>
           <point>
-            <x>67.7099999999</x>
-            <y>-1.05</y>
+            <x>75.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14700,12 +14700,12 @@
         </time>
         <position>
           <point>
-            <x>68.3099999999</x>
-            <y>-1.05</y>
+            <x>76.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14720,12 +14720,12 @@
         </time>
         <position>
           <point>
-            <x>68.9099999999</x>
-            <y>-1.05</y>
+            <x>76.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14740,12 +14740,12 @@
         </time>
         <position>
           <point>
-            <x>69.5099999999</x>
-            <y>-1.05</y>
+            <x>77.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14760,12 +14760,12 @@
         </time>
         <position>
           <point>
-            <x>70.1099999999</x>
-            <y>-1.05</y>
+            <x>78.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14780,12 +14780,12 @@
         </time>
         <position>
           <point>
-            <x>70.7099999999</x>
-            <y>-1.05</y>
+            <x>78.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14800,12 +14800,12 @@
         </time>
         <position>
           <point>
-            <x>71.3099999999</x>
-            <y>-1.05</y>
+            <x>79.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14820,12 +14820,12 @@
         </time>
         <position>
           <point>
-            <x>71.9099999999</x>
-            <y>-1.05</y>
+            <x>80.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14840,12 +14840,12 @@
         </time>
         <position>
           <point>
-            <x>72.5099999999</x>
-            <y>-1.05</y>
+            <x>80.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14860,12 +14860,12 @@
         </time>
         <position>
           <point>
-            <x>73.1099999999</x>
-            <y>-1.05</y>
+            <x>81.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14880,12 +14880,12 @@
         </time>
         <position>
           <point>
-            <x>73.7099999999</x>
-            <y>-1.05</y>
+            <x>82.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14900,12 +14900,12 @@
         </time>
         <position>
           <point>
-            <x>74.3099999999</x>
-            <y>-1.05</y>
+            <x>83.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14920,12 +14920,12 @@
         </time>
         <position>
           <point>
-            <x>74.9099999999</x>
-            <y>-1.05</y>
+            <x>83.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14940,12 +14940,12 @@
         </time>
         <position>
           <point>
-            <x>75.5099999999</x>
-            <y>-1.05</y>
+            <x>84.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14960,12 +14960,12 @@
         </time>
         <position>
           <point>
-            <x>76.1099999999</x>
-            <y>-1.05</y>
+            <x>85.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14980,12 +14980,12 @@
         </time>
         <position>
           <point>
-            <x>76.7099999999</x>
-            <y>-1.05</y>
+            <x>85.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15000,12 +15000,12 @@
         </time>
         <position>
           <point>
-            <x>77.3099999999</x>
-            <y>-1.05</y>
+            <x>86.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15020,12 +15020,12 @@
         </time>
         <position>
           <point>
-            <x>77.9099999999</x>
-            <y>-1.05</y>
+            <x>87.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15040,12 +15040,12 @@
         </time>
         <position>
           <point>
-            <x>78.5099999999</x>
-            <y>-1.05</y>
+            <x>87.9975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15060,12 +15060,12 @@
         </time>
         <position>
           <point>
-            <x>79.1099999999</x>
-            <y>-1.05</y>
+            <x>88.6975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15080,12 +15080,12 @@
         </time>
         <position>
           <point>
-            <x>79.7099999999</x>
-            <y>-1.05</y>
+            <x>89.3975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15100,12 +15100,12 @@
         </time>
         <position>
           <point>
-            <x>80.3099999999</x>
-            <y>-1.05</y>
+            <x>90.0975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15120,12 +15120,12 @@
         </time>
         <position>
           <point>
-            <x>80.9099999999</x>
-            <y>-1.05</y>
+            <x>90.7975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15140,12 +15140,12 @@
         </time>
         <position>
           <point>
-            <x>81.5099999999</x>
-            <y>-1.05</y>
+            <x>91.4975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15160,12 +15160,12 @@
         </time>
         <position>
           <point>
-            <x>82.1099999999</x>
-            <y>-1.05</y>
+            <x>92.1975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15180,12 +15180,12 @@
         </time>
         <position>
           <point>
-            <x>82.7099999999</x>
-            <y>-1.05</y>
+            <x>92.8975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15200,12 +15200,12 @@
         </time>
         <position>
           <point>
-            <x>83.3099999999</x>
-            <y>-1.05</y>
+            <x>93.5975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15220,12 +15220,12 @@
         </time>
         <position>
           <point>
-            <x>83.9099999999</x>
-            <y>-1.05</y>
+            <x>94.2975241455</x>
+            <y>-0.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>6.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>

@@ -7176,14 +7176,14 @@
       <position>
         <point>
           <x>-1.7499999999</x>
-          <y>38.0</y>
+          <y>12.0</y>
         </point>
       </position>
       <orientation>
         <exact>-1.5707963267</exact>
       </orientation>
       <velocity>
-        <exact>4.0</exact>
+        <exact>0.5</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -7203,11 +7203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>37.6</y>
+            <y>11.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7223,11 +7223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>37.2</y>
+            <y>11.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7243,11 +7243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.8</y>
+            <y>11.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7263,11 +7263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.4</y>
+            <y>11.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7283,11 +7283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.0</y>
+            <y>11.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7303,11 +7303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>35.6</y>
+            <y>11.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7323,11 +7323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>35.2</y>
+            <y>11.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7343,11 +7343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.8</y>
+            <y>11.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7363,11 +7363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.4</y>
+            <y>11.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7383,11 +7383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.0</y>
+            <y>11.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7403,11 +7403,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>33.6</y>
+            <y>11.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7423,11 +7423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>33.2</y>
+            <y>11.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7443,11 +7443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.8</y>
+            <y>11.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7463,11 +7463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.4</y>
+            <y>11.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7483,11 +7483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.0</y>
+            <y>11.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7503,11 +7503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>31.6</y>
+            <y>11.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7523,11 +7523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>31.1999999999</y>
+            <y>11.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7543,11 +7543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.7999999999</y>
+            <y>11.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7563,11 +7563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.4</y>
+            <y>11.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7583,11 +7583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.0</y>
+            <y>11.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7603,11 +7603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>29.5999999999</y>
+            <y>10.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7623,11 +7623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>29.1999999999</y>
+            <y>10.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7643,11 +7643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.7999999999</y>
+            <y>10.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7663,11 +7663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.4</y>
+            <y>10.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7683,11 +7683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.0</y>
+            <y>10.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7703,11 +7703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>27.5999999999</y>
+            <y>10.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7723,11 +7723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>27.1999999999</y>
+            <y>10.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7743,11 +7743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>26.7999999999</y>
+            <y>10.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7763,11 +7763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>26.3999999999</y>
+            <y>10.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7783,11 +7783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.9999999999</y>
+            <y>10.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7803,11 +7803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.5999999999</y>
+            <y>10.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7823,11 +7823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.1999999999</y>
+            <y>10.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7843,11 +7843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>24.7999999999</y>
+            <y>10.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7863,11 +7863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>24.3999999999</y>
+            <y>10.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7883,11 +7883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.9999999999</y>
+            <y>10.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7903,11 +7903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.5999999999</y>
+            <y>10.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7923,11 +7923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.1999999999</y>
+            <y>10.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7943,11 +7943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>22.7999999999</y>
+            <y>10.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7963,11 +7963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>22.3999999999</y>
+            <y>10.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7983,11 +7983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.9999999999</y>
+            <y>10.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8003,11 +8003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.5999999999</y>
+            <y>9.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8023,11 +8023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.1999999999</y>
+            <y>9.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8043,11 +8043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.7999999999</y>
+            <y>9.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8063,11 +8063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.4</y>
+            <y>9.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8083,11 +8083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.0</y>
+            <y>9.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8103,11 +8103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>19.6</y>
+            <y>9.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8123,11 +8123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>19.2000000000</y>
+            <y>9.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8143,11 +8143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.8000000000</y>
+            <y>9.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8163,11 +8163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.4000000000</y>
+            <y>9.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8183,11 +8183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.0000000000</y>
+            <y>9.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8203,11 +8203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>17.6000000000</y>
+            <y>9.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8223,11 +8223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>17.2000000000</y>
+            <y>9.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8243,11 +8243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.8000000000</y>
+            <y>9.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8263,11 +8263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.4000000000</y>
+            <y>9.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8283,11 +8283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.0000000000</y>
+            <y>9.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8303,11 +8303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>15.6000000000</y>
+            <y>9.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8323,11 +8323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>15.2000000000</y>
+            <y>9.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8343,11 +8343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.8000000000</y>
+            <y>9.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8363,11 +8363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.4000000000</y>
+            <y>9.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8383,11 +8383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.0000000000</y>
+            <y>9.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8403,11 +8403,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>13.6000000000</y>
+            <y>8.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8423,11 +8423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>13.2000000000</y>
+            <y>8.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8443,11 +8443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.8000000000</y>
+            <y>8.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8463,11 +8463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.4000000000</y>
+            <y>8.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8483,11 +8483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.0000000000</y>
+            <y>8.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8503,11 +8503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6000000000</y>
+            <y>8.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8523,11 +8523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2000000000</y>
+            <y>8.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8543,11 +8543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8000000000</y>
+            <y>8.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8563,11 +8563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.4000000000</y>
+            <y>8.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8583,11 +8583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0000000000</y>
+            <y>8.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8603,11 +8603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6000000000</y>
+            <y>8.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8623,11 +8623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.2000000000</y>
+            <y>8.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8643,11 +8643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8000000000</y>
+            <y>8.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8663,11 +8663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4000000000</y>
+            <y>8.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8683,11 +8683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0000000000</y>
+            <y>8.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8703,11 +8703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.6000000000</y>
+            <y>8.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8723,11 +8723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2000000000</y>
+            <y>8.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8743,11 +8743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.8000000000</y>
+            <y>8.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8763,11 +8763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.4000000000</y>
+            <y>8.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8783,11 +8783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.0000000000</y>
+            <y>8.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8803,11 +8803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.6000000000</y>
+            <y>7.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8823,11 +8823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2000000000</y>
+            <y>7.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8843,11 +8843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8000000000</y>
+            <y>7.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8862,12 +8862,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8882,12 +8882,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8902,12 +8902,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8923,11 +8923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.2000000000</y>
+            <y>7.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8943,11 +8943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.8000000000</y>
+            <y>7.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8963,11 +8963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.4000000000</y>
+            <y>7.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8983,11 +8983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.0000000000</y>
+            <y>7.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9003,11 +9003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.6000000000</y>
+            <y>7.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9023,11 +9023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.2000000000</y>
+            <y>7.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9043,11 +9043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.8000000000</y>
+            <y>7.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9063,11 +9063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.4000000000</y>
+            <y>7.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9083,11 +9083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.0000000000</y>
+            <y>7.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9103,11 +9103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.3999999999</y>
+            <y>7.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9123,11 +9123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.7999999999</y>
+            <y>7.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9143,11 +9143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.1999999999</y>
+            <y>7.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9163,11 +9163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.5999999999</y>
+            <y>7.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9183,11 +9183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.9999999999</y>
+            <y>7.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9203,11 +9203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.3999999999</y>
+            <y>6.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9223,11 +9223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.7999999999</y>
+            <y>6.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9243,11 +9243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.1999999999</y>
+            <y>6.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9263,11 +9263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.5999999999</y>
+            <y>6.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9283,11 +9283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.9999999999</y>
+            <y>6.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9303,11 +9303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-4.3999999999</y>
+            <y>6.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9323,11 +9323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-4.7999999999</y>
+            <y>6.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9343,11 +9343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.1999999999</y>
+            <y>6.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9363,11 +9363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.5999999999</y>
+            <y>6.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9383,11 +9383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.9999999999</y>
+            <y>6.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9402,12 +9402,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.3999999999</y>
+            <x>-1.7499999999</x>
+            <y>6.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9423,11 +9423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-6.7999999999</y>
+            <y>6.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9443,11 +9443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.1999999999</y>
+            <y>6.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9463,11 +9463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.5999999999</y>
+            <y>6.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9483,11 +9483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.9999999999</y>
+            <y>6.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9503,11 +9503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.3999999999</y>
+            <y>6.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9523,11 +9523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.7999999999</y>
+            <y>6.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9543,11 +9543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.1999999999</y>
+            <y>6.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9563,11 +9563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.5999999999</y>
+            <y>6.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9583,11 +9583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.9999999999</y>
+            <y>6.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9603,11 +9603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.3999999999</y>
+            <y>5.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9623,11 +9623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.7999999999</y>
+            <y>5.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9643,11 +9643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.1999999999</y>
+            <y>5.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9663,11 +9663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.5999999999</y>
+            <y>5.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9683,11 +9683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.9999999999</y>
+            <y>5.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9703,11 +9703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.3999999999</y>
+            <y>5.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9723,11 +9723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.7999999999</y>
+            <y>5.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9743,11 +9743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.1999999999</y>
+            <y>5.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9763,11 +9763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.5999999999</y>
+            <y>5.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9783,11 +9783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.9999999999</y>
+            <y>5.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9803,11 +9803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.3999999999</y>
+            <y>5.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9823,11 +9823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.7999999999</y>
+            <y>5.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9843,11 +9843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.1999999999</y>
+            <y>5.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9863,11 +9863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.5999999999</y>
+            <y>5.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9883,11 +9883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.9999999999</y>
+            <y>5.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9903,11 +9903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.3999999999</y>
+            <y>5.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9923,11 +9923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.7999999999</y>
+            <y>5.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9943,11 +9943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.1999999999</y>
+            <y>5.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9963,11 +9963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.5999999999</y>
+            <y>5.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9983,11 +9983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.9999999999</y>
+            <y>5.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10003,11 +10003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.3999999999</y>
+            <y>4.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10023,11 +10023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.7999999999</y>
+            <y>4.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10043,11 +10043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.1999999999</y>
+            <y>4.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10063,11 +10063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.5999999999</y>
+            <y>4.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10082,12 +10082,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.9999999999</y>
+            <x>-1.75</x>
+            <y>4.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10102,12 +10102,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.3999999999</y>
+            <x>-1.75</x>
+            <y>4.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10122,12 +10122,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.7999999999</y>
+            <x>-1.75</x>
+            <y>4.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10142,12 +10142,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.1999999999</y>
+            <x>-1.75</x>
+            <y>4.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10162,12 +10162,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.5999999999</y>
+            <x>-1.75</x>
+            <y>4.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10182,12 +10182,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.9999999999</y>
+            <x>-1.75</x>
+            <y>4.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10202,12 +10202,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.3999999999</y>
+            <x>-1.75</x>
+            <y>4.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10222,12 +10222,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.7999999999</y>
+            <x>-1.75</x>
+            <y>4.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10242,12 +10242,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.1999999999</y>
+            <x>-1.75</x>
+            <y>4.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10262,12 +10262,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.5999999999</y>
+            <x>-1.75</x>
+            <y>4.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10282,12 +10282,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.9999999999</y>
+            <x>-1.75</x>
+            <y>4.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10302,12 +10302,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.3999999999</y>
+            <x>-1.75</x>
+            <y>4.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10322,12 +10322,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.7999999999</y>
+            <x>-1.75</x>
+            <y>4.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10342,12 +10342,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.1999999999</y>
+            <x>-1.75</x>
+            <y>4.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10362,12 +10362,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.5999999999</y>
+            <x>-1.75</x>
+            <y>4.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10382,12 +10382,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.9999999999</y>
+            <x>-1.75</x>
+            <y>4.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10402,12 +10402,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.3999999999</y>
+            <x>-1.75</x>
+            <y>3.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10422,12 +10422,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.7999999999</y>
+            <x>-1.75</x>
+            <y>3.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10442,12 +10442,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.1999999999</y>
+            <x>-1.75</x>
+            <y>3.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10462,12 +10462,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.5999999999</y>
+            <x>-1.75</x>
+            <y>3.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10482,12 +10482,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.9999999999</y>
+            <x>-1.75</x>
+            <y>3.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10502,12 +10502,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.3999999999</y>
+            <x>-1.75</x>
+            <y>3.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10522,12 +10522,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.7999999999</y>
+            <x>-1.75</x>
+            <y>3.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10542,12 +10542,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.1999999999</y>
+            <x>-1.75</x>
+            <y>3.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10562,12 +10562,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.5999999999</y>
+            <x>-1.75</x>
+            <y>3.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10582,12 +10582,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.9999999999</y>
+            <x>-1.75</x>
+            <y>3.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10603,11 +10603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.3999999999</y>
+            <y>3.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10623,11 +10623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.7999999999</y>
+            <y>3.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10643,11 +10643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.1999999999</y>
+            <y>3.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10663,11 +10663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.5999999999</y>
+            <y>3.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10683,11 +10683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.9999999999</y>
+            <y>3.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10703,11 +10703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.3999999999</y>
+            <y>3.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10723,11 +10723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.7999999999</y>
+            <y>3.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10743,11 +10743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.1999999999</y>
+            <y>3.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10763,11 +10763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.5999999999</y>
+            <y>3.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10783,11 +10783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.9999999999</y>
+            <y>3.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10803,11 +10803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.3999999999</y>
+            <y>2.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10823,11 +10823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.7999999999</y>
+            <y>2.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10843,11 +10843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.1999999999</y>
+            <y>2.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10863,11 +10863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.5999999999</y>
+            <y>2.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10883,11 +10883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.9999999999</y>
+            <y>2.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10903,11 +10903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.3999999999</y>
+            <y>2.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10923,11 +10923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.7999999999</y>
+            <y>2.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10943,11 +10943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.1999999999</y>
+            <y>2.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10963,11 +10963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.5999999999</y>
+            <y>2.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10983,11 +10983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.0</y>
+            <y>2.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11003,11 +11003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.4000000000</y>
+            <y>2.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11023,11 +11023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.8000000000</y>
+            <y>2.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11043,11 +11043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-39.2000000000</y>
+            <y>2.3499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11063,11 +11063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-39.6000000000</y>
+            <y>2.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11083,11 +11083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.0000000000</y>
+            <y>2.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11103,11 +11103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.4000000000</y>
+            <y>2.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11123,11 +11123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.8000000000</y>
+            <y>2.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11143,11 +11143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-41.2000000000</y>
+            <y>2.0999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11163,11 +11163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-41.6000000000</y>
+            <y>2.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11183,11 +11183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-42.0000000000</y>
+            <y>1.9999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>

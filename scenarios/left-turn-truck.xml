@@ -7176,14 +7176,14 @@
       <position>
         <point>
           <x>-1.7499999999</x>
-          <y>38.0</y>
+          <y>12.0</y>
         </point>
       </position>
       <orientation>
         <exact>-1.5707963267</exact>
       </orientation>
       <velocity>
-        <exact>4.0</exact>
+        <exact>0.5</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -7203,11 +7203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>37.6</y>
+            <y>11.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7223,11 +7223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>37.2</y>
+            <y>11.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7243,11 +7243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.8</y>
+            <y>11.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7263,11 +7263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.4</y>
+            <y>11.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7283,11 +7283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>36.0</y>
+            <y>11.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7303,11 +7303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>35.6</y>
+            <y>11.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7323,11 +7323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>35.2</y>
+            <y>11.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7343,11 +7343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.8</y>
+            <y>11.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7363,11 +7363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.4</y>
+            <y>11.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7383,11 +7383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>34.0</y>
+            <y>11.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7403,11 +7403,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>33.6</y>
+            <y>11.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7423,11 +7423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>33.2</y>
+            <y>11.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7443,11 +7443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.8</y>
+            <y>11.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7463,11 +7463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.4</y>
+            <y>11.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7483,11 +7483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>32.0</y>
+            <y>11.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7503,11 +7503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>31.6</y>
+            <y>11.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7523,11 +7523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>31.1999999999</y>
+            <y>11.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7543,11 +7543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.7999999999</y>
+            <y>11.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7563,11 +7563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.4</y>
+            <y>11.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7583,11 +7583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>30.0</y>
+            <y>11.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7603,11 +7603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>29.5999999999</y>
+            <y>10.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7623,11 +7623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>29.1999999999</y>
+            <y>10.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7643,11 +7643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.7999999999</y>
+            <y>10.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7663,11 +7663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.4</y>
+            <y>10.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7683,11 +7683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>28.0</y>
+            <y>10.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7703,11 +7703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>27.5999999999</y>
+            <y>10.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7723,11 +7723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>27.1999999999</y>
+            <y>10.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7743,11 +7743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>26.7999999999</y>
+            <y>10.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7763,11 +7763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>26.3999999999</y>
+            <y>10.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7783,11 +7783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.9999999999</y>
+            <y>10.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7803,11 +7803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.5999999999</y>
+            <y>10.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7823,11 +7823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>25.1999999999</y>
+            <y>10.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7843,11 +7843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>24.7999999999</y>
+            <y>10.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7863,11 +7863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>24.3999999999</y>
+            <y>10.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7883,11 +7883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.9999999999</y>
+            <y>10.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7903,11 +7903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.5999999999</y>
+            <y>10.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7923,11 +7923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>23.1999999999</y>
+            <y>10.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7943,11 +7943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>22.7999999999</y>
+            <y>10.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7963,11 +7963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>22.3999999999</y>
+            <y>10.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7983,11 +7983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.9999999999</y>
+            <y>10.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8003,11 +8003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.5999999999</y>
+            <y>9.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8023,11 +8023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>21.1999999999</y>
+            <y>9.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8043,11 +8043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.7999999999</y>
+            <y>9.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8063,11 +8063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.4</y>
+            <y>9.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8083,11 +8083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>20.0</y>
+            <y>9.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8103,11 +8103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>19.6</y>
+            <y>9.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8123,11 +8123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>19.2000000000</y>
+            <y>9.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8143,11 +8143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.8000000000</y>
+            <y>9.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8163,11 +8163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.4000000000</y>
+            <y>9.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8183,11 +8183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>18.0000000000</y>
+            <y>9.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8203,11 +8203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>17.6000000000</y>
+            <y>9.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8223,11 +8223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>17.2000000000</y>
+            <y>9.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8243,11 +8243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.8000000000</y>
+            <y>9.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8263,11 +8263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.4000000000</y>
+            <y>9.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8283,11 +8283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>16.0000000000</y>
+            <y>9.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8303,11 +8303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>15.6000000000</y>
+            <y>9.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8323,11 +8323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>15.2000000000</y>
+            <y>9.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8343,11 +8343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.8000000000</y>
+            <y>9.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8363,11 +8363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.4000000000</y>
+            <y>9.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8383,11 +8383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>14.0000000000</y>
+            <y>9.0</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8403,11 +8403,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>13.6000000000</y>
+            <y>8.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8423,11 +8423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>13.2000000000</y>
+            <y>8.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8443,11 +8443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.8000000000</y>
+            <y>8.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8463,11 +8463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.4000000000</y>
+            <y>8.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8483,11 +8483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>12.0000000000</y>
+            <y>8.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8503,11 +8503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6000000000</y>
+            <y>8.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8523,11 +8523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2000000000</y>
+            <y>8.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8543,11 +8543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8000000000</y>
+            <y>8.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8563,11 +8563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.4000000000</y>
+            <y>8.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8583,11 +8583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0000000000</y>
+            <y>8.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8603,11 +8603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6000000000</y>
+            <y>8.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8623,11 +8623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.2000000000</y>
+            <y>8.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8643,11 +8643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8000000000</y>
+            <y>8.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8663,11 +8663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4000000000</y>
+            <y>8.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8683,11 +8683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0000000000</y>
+            <y>8.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8703,11 +8703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.6000000000</y>
+            <y>8.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8723,11 +8723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2000000000</y>
+            <y>8.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8743,11 +8743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.8000000000</y>
+            <y>8.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8763,11 +8763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.4000000000</y>
+            <y>8.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8783,11 +8783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.0000000000</y>
+            <y>8.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8803,11 +8803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.6000000000</y>
+            <y>7.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8823,11 +8823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2000000000</y>
+            <y>7.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8843,11 +8843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8000000000</y>
+            <y>7.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8862,12 +8862,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8882,12 +8882,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8902,12 +8902,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6000000000</y>
+            <x>-1.7499999999</x>
+            <y>7.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8923,11 +8923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.2000000000</y>
+            <y>7.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8943,11 +8943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.8000000000</y>
+            <y>7.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8963,11 +8963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.4000000000</y>
+            <y>7.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8983,11 +8983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.0000000000</y>
+            <y>7.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9003,11 +9003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.6000000000</y>
+            <y>7.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9023,11 +9023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.2000000000</y>
+            <y>7.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9043,11 +9043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.8000000000</y>
+            <y>7.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9063,11 +9063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.4000000000</y>
+            <y>7.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9083,11 +9083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.0000000000</y>
+            <y>7.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9103,11 +9103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.3999999999</y>
+            <y>7.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9123,11 +9123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.7999999999</y>
+            <y>7.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9143,11 +9143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.1999999999</y>
+            <y>7.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9163,11 +9163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.5999999999</y>
+            <y>7.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9183,11 +9183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.9999999999</y>
+            <y>7.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9203,11 +9203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.3999999999</y>
+            <y>6.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9223,11 +9223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.7999999999</y>
+            <y>6.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9243,11 +9243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.1999999999</y>
+            <y>6.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9263,11 +9263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.5999999999</y>
+            <y>6.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9283,11 +9283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.9999999999</y>
+            <y>6.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9303,11 +9303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-4.3999999999</y>
+            <y>6.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9323,11 +9323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-4.7999999999</y>
+            <y>6.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9343,11 +9343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.1999999999</y>
+            <y>6.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9363,11 +9363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.5999999999</y>
+            <y>6.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9383,11 +9383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.9999999999</y>
+            <y>6.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9402,12 +9402,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.3999999999</y>
+            <x>-1.7499999999</x>
+            <y>6.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9423,11 +9423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-6.7999999999</y>
+            <y>6.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9443,11 +9443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.1999999999</y>
+            <y>6.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9463,11 +9463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.5999999999</y>
+            <y>6.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9483,11 +9483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.9999999999</y>
+            <y>6.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9503,11 +9503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.3999999999</y>
+            <y>6.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9523,11 +9523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.7999999999</y>
+            <y>6.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9543,11 +9543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.1999999999</y>
+            <y>6.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9563,11 +9563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.5999999999</y>
+            <y>6.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9583,11 +9583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.9999999999</y>
+            <y>6.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9603,11 +9603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.3999999999</y>
+            <y>5.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9623,11 +9623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.7999999999</y>
+            <y>5.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9643,11 +9643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.1999999999</y>
+            <y>5.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9663,11 +9663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.5999999999</y>
+            <y>5.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9683,11 +9683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.9999999999</y>
+            <y>5.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9703,11 +9703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.3999999999</y>
+            <y>5.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9723,11 +9723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.7999999999</y>
+            <y>5.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9743,11 +9743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.1999999999</y>
+            <y>5.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9763,11 +9763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.5999999999</y>
+            <y>5.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9783,11 +9783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.9999999999</y>
+            <y>5.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9803,11 +9803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.3999999999</y>
+            <y>5.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9823,11 +9823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.7999999999</y>
+            <y>5.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9843,11 +9843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.1999999999</y>
+            <y>5.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9863,11 +9863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.5999999999</y>
+            <y>5.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9883,11 +9883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.9999999999</y>
+            <y>5.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9903,11 +9903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.3999999999</y>
+            <y>5.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9923,11 +9923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.7999999999</y>
+            <y>5.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9943,11 +9943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.1999999999</y>
+            <y>5.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9963,11 +9963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.5999999999</y>
+            <y>5.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9983,11 +9983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.9999999999</y>
+            <y>5.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10003,11 +10003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.3999999999</y>
+            <y>4.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10023,11 +10023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.7999999999</y>
+            <y>4.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10043,11 +10043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.1999999999</y>
+            <y>4.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10063,11 +10063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.5999999999</y>
+            <y>4.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10082,12 +10082,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-19.9999999999</y>
+            <x>-1.75</x>
+            <y>4.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10102,12 +10102,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.3999999999</y>
+            <x>-1.75</x>
+            <y>4.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10122,12 +10122,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-20.7999999999</y>
+            <x>-1.75</x>
+            <y>4.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10142,12 +10142,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.1999999999</y>
+            <x>-1.75</x>
+            <y>4.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10162,12 +10162,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.5999999999</y>
+            <x>-1.75</x>
+            <y>4.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10182,12 +10182,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-21.9999999999</y>
+            <x>-1.75</x>
+            <y>4.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10202,12 +10202,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.3999999999</y>
+            <x>-1.75</x>
+            <y>4.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10222,12 +10222,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-22.7999999999</y>
+            <x>-1.75</x>
+            <y>4.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10242,12 +10242,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.1999999999</y>
+            <x>-1.75</x>
+            <y>4.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10262,12 +10262,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.5999999999</y>
+            <x>-1.75</x>
+            <y>4.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10282,12 +10282,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-23.9999999999</y>
+            <x>-1.75</x>
+            <y>4.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10302,12 +10302,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.3999999999</y>
+            <x>-1.75</x>
+            <y>4.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10322,12 +10322,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-24.7999999999</y>
+            <x>-1.75</x>
+            <y>4.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10342,12 +10342,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.1999999999</y>
+            <x>-1.75</x>
+            <y>4.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10362,12 +10362,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.5999999999</y>
+            <x>-1.75</x>
+            <y>4.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10382,12 +10382,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-25.9999999999</y>
+            <x>-1.75</x>
+            <y>4.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10402,12 +10402,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.3999999999</y>
+            <x>-1.75</x>
+            <y>3.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10422,12 +10422,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-26.7999999999</y>
+            <x>-1.75</x>
+            <y>3.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10442,12 +10442,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.1999999999</y>
+            <x>-1.75</x>
+            <y>3.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10462,12 +10462,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.5999999999</y>
+            <x>-1.75</x>
+            <y>3.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10482,12 +10482,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-27.9999999999</y>
+            <x>-1.75</x>
+            <y>3.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10502,12 +10502,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.3999999999</y>
+            <x>-1.75</x>
+            <y>3.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10522,12 +10522,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-28.7999999999</y>
+            <x>-1.75</x>
+            <y>3.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10542,12 +10542,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.1999999999</y>
+            <x>-1.75</x>
+            <y>3.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10562,12 +10562,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.5999999999</y>
+            <x>-1.75</x>
+            <y>3.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10582,12 +10582,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-29.9999999999</y>
+            <x>-1.75</x>
+            <y>3.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10603,11 +10603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.3999999999</y>
+            <y>3.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10623,11 +10623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.7999999999</y>
+            <y>3.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10643,11 +10643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.1999999999</y>
+            <y>3.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10663,11 +10663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.5999999999</y>
+            <y>3.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10683,11 +10683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.9999999999</y>
+            <y>3.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10703,11 +10703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.3999999999</y>
+            <y>3.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10723,11 +10723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.7999999999</y>
+            <y>3.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10743,11 +10743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.1999999999</y>
+            <y>3.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10763,11 +10763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.5999999999</y>
+            <y>3.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10783,11 +10783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.9999999999</y>
+            <y>3.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10803,11 +10803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.3999999999</y>
+            <y>2.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10823,11 +10823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.7999999999</y>
+            <y>2.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10843,11 +10843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.1999999999</y>
+            <y>2.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10863,11 +10863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.5999999999</y>
+            <y>2.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10883,11 +10883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.9999999999</y>
+            <y>2.75</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10903,11 +10903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.3999999999</y>
+            <y>2.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10923,11 +10923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.7999999999</y>
+            <y>2.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10943,11 +10943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.1999999999</y>
+            <y>2.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10963,11 +10963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.5999999999</y>
+            <y>2.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10983,11 +10983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.0</y>
+            <y>2.5</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11003,11 +11003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.4000000000</y>
+            <y>2.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11023,11 +11023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.8000000000</y>
+            <y>2.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11043,11 +11043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-39.2000000000</y>
+            <y>2.3499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11063,11 +11063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-39.6000000000</y>
+            <y>2.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11083,11 +11083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.0000000000</y>
+            <y>2.25</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11103,11 +11103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.4000000000</y>
+            <y>2.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11123,11 +11123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-40.8000000000</y>
+            <y>2.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11143,11 +11143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-41.2000000000</y>
+            <y>2.0999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11163,11 +11163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-41.6000000000</y>
+            <y>2.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11183,11 +11183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-42.0000000000</y>
+            <y>1.9999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>4.0</exact>
+          <exact>0.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11213,15 +11213,15 @@
       </time>
       <position>
         <point>
-          <x>-4.4</x>
-          <y>61.7</y>
+          <x>-4.3999999999</x>
+          <y>54.2</y>
         </point>
       </position>
       <orientation>
         <exact>-1.5707963267</exact>
       </orientation>
       <velocity>
-        <exact>8.0</exact>
+        <exact>7.0</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -11240,12 +11240,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>60.9000000000</y>
+            <x>-4.3999999999</x>
+            <y>53.5</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11260,12 +11260,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>60.1</y>
+            <x>-4.3999999999</x>
+            <y>52.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11280,12 +11280,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>59.3000000000</y>
+            <x>-4.3999999999</x>
+            <y>52.1</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11300,12 +11300,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>58.5</y>
+            <x>-4.3999999999</x>
+            <y>51.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11321,11 +11321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>57.7</y>
+            <y>50.7</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11341,11 +11341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>56.9000000000</y>
+            <y>50.0</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11361,11 +11361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>56.1</y>
+            <y>49.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11381,11 +11381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>55.3000000000</y>
+            <y>48.6</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11401,11 +11401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>54.5</y>
+            <y>47.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11421,11 +11421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>53.7</y>
+            <y>47.2</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11441,11 +11441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>52.9000000000</y>
+            <y>46.5</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11461,11 +11461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>52.1</y>
+            <y>45.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11481,11 +11481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>51.3000000000</y>
+            <y>45.1</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11501,11 +11501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>50.5</y>
+            <y>44.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11521,11 +11521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>49.7</y>
+            <y>43.7</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11541,11 +11541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>48.9</y>
+            <y>43.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11561,11 +11561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>48.1</y>
+            <y>42.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11581,11 +11581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>47.3</y>
+            <y>41.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11601,11 +11601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>46.5</y>
+            <y>40.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11621,11 +11621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>45.7</y>
+            <y>40.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11641,11 +11641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>44.9</y>
+            <y>39.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11661,11 +11661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>44.0999999999</y>
+            <y>38.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11681,11 +11681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>43.3</y>
+            <y>38.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11701,11 +11701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>42.5</y>
+            <y>37.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11721,11 +11721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>41.6999999999</y>
+            <y>36.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11741,11 +11741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>40.8999999999</y>
+            <y>36.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11761,11 +11761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>40.0999999999</y>
+            <y>35.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11781,11 +11781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>39.3</y>
+            <y>34.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11801,11 +11801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>38.4999999999</y>
+            <y>33.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11821,11 +11821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>37.6999999999</y>
+            <y>33.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11841,11 +11841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>36.8999999999</y>
+            <y>32.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11861,11 +11861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>36.0999999999</y>
+            <y>31.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11881,11 +11881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>35.2999999999</y>
+            <y>31.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11901,11 +11901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>34.4999999999</y>
+            <y>30.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11921,11 +11921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>33.6999999999</y>
+            <y>29.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11941,11 +11941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>32.8999999999</y>
+            <y>29.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11961,11 +11961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>32.0999999999</y>
+            <y>28.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11981,11 +11981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>31.2999999999</y>
+            <y>27.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12001,11 +12001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>30.4999999999</y>
+            <y>26.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12021,11 +12021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>29.6999999999</y>
+            <y>26.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12041,11 +12041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>28.8999999999</y>
+            <y>25.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12061,11 +12061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>28.0999999999</y>
+            <y>24.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12081,11 +12081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>27.2999999999</y>
+            <y>24.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12101,11 +12101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>26.5</y>
+            <y>23.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12121,11 +12121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>25.7000000000</y>
+            <y>22.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12141,11 +12141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>24.9000000000</y>
+            <y>22.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12161,11 +12161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>24.1000000000</y>
+            <y>21.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12181,11 +12181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>23.3000000000</y>
+            <y>20.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12201,11 +12201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>22.5000000000</y>
+            <y>19.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12221,11 +12221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>21.7000000000</y>
+            <y>19.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12241,11 +12241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>20.9000000000</y>
+            <y>18.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12261,11 +12261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>20.1000000000</y>
+            <y>17.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12281,11 +12281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>19.3000000000</y>
+            <y>17.1</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12301,11 +12301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>18.5000000000</y>
+            <y>16.4</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12321,11 +12321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>17.7000000000</y>
+            <y>15.6999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12341,11 +12341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>16.9000000000</y>
+            <y>14.9999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12361,11 +12361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>16.1000000000</y>
+            <y>14.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12381,11 +12381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>15.3000000000</y>
+            <y>13.5999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12401,11 +12401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>14.5000000000</y>
+            <y>12.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12421,11 +12421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>13.7000000000</y>
+            <y>12.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12441,11 +12441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>12.9000000000</y>
+            <y>11.4999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12461,11 +12461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>12.1000000000</y>
+            <y>10.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12481,11 +12481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>11.3000000000</y>
+            <y>10.0999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12501,11 +12501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>10.5000000000</y>
+            <y>9.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12521,11 +12521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>9.7000000000</y>
+            <y>8.6999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12541,11 +12541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>8.9000000000</y>
+            <y>7.9999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12561,11 +12561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>8.1000000000</y>
+            <y>7.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12581,11 +12581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>7.3000000000</y>
+            <y>6.5999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12601,11 +12601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>6.5000000000</y>
+            <y>5.8999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12621,11 +12621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>5.7000000000</y>
+            <y>5.1999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12640,12 +12640,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>4.9000000000</y>
+            <x>-4.4</x>
+            <y>4.4999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12661,11 +12661,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>4.1000000000</y>
+            <y>3.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12681,11 +12681,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>3.3000000000</y>
+            <y>3.0999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12701,11 +12701,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>2.5000000000</y>
+            <y>2.3999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12721,11 +12721,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>1.7000000000</y>
+            <y>1.6999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12741,11 +12741,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>0.9000000000</y>
+            <y>0.9999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12761,11 +12761,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>0.1000000000</y>
+            <y>0.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12781,11 +12781,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-0.6999999999</y>
+            <y>-0.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12801,11 +12801,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-1.4999999999</y>
+            <y>-1.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12820,12 +12820,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-2.2999999999</y>
+            <x>-4.4</x>
+            <y>-1.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12841,11 +12841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-3.0999999999</y>
+            <y>-2.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12861,11 +12861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-3.8999999999</y>
+            <y>-3.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12881,11 +12881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-4.6999999999</y>
+            <y>-3.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12901,11 +12901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-5.4999999999</y>
+            <y>-4.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12920,12 +12920,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-6.2999999999</y>
+            <x>-4.3999999999</x>
+            <y>-5.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12941,11 +12941,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-7.0999999999</y>
+            <y>-6.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12961,11 +12961,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-7.8999999999</y>
+            <y>-6.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12981,11 +12981,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-8.6999999999</y>
+            <y>-7.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13001,11 +13001,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-9.4999999999</y>
+            <y>-8.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13021,11 +13021,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-10.2999999999</y>
+            <y>-8.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13041,11 +13041,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-11.0999999999</y>
+            <y>-9.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13061,11 +13061,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-11.8999999999</y>
+            <y>-10.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13081,11 +13081,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-12.6999999999</y>
+            <y>-10.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13100,12 +13100,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-13.4999999999</y>
+            <x>-4.4</x>
+            <y>-11.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13120,12 +13120,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-14.2999999999</y>
+            <x>-4.4</x>
+            <y>-12.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13141,11 +13141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-15.0999999999</y>
+            <y>-13.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13161,11 +13161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-15.8999999999</y>
+            <y>-13.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13181,11 +13181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-16.6999999999</y>
+            <y>-14.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13201,11 +13201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-17.4999999999</y>
+            <y>-15.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13221,11 +13221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-18.2999999999</y>
+            <y>-15.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13241,11 +13241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-19.0999999999</y>
+            <y>-16.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13261,11 +13261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-19.8999999999</y>
+            <y>-17.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13281,11 +13281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-20.6999999999</y>
+            <y>-17.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13301,11 +13301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-21.4999999999</y>
+            <y>-18.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13321,11 +13321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-22.2999999999</y>
+            <y>-19.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13341,11 +13341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-23.0999999999</y>
+            <y>-20.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13361,11 +13361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-23.8999999999</y>
+            <y>-20.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13381,11 +13381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-24.6999999999</y>
+            <y>-21.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13401,11 +13401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-25.4999999999</y>
+            <y>-22.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13421,11 +13421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-26.2999999999</y>
+            <y>-22.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13441,11 +13441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-27.0999999999</y>
+            <y>-23.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13461,11 +13461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-27.8999999999</y>
+            <y>-24.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13481,11 +13481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-28.6999999999</y>
+            <y>-24.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13501,11 +13501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-29.4999999999</y>
+            <y>-25.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13521,11 +13521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-30.2999999999</y>
+            <y>-26.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13541,11 +13541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-31.0999999999</y>
+            <y>-27.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13561,11 +13561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-31.8999999999</y>
+            <y>-27.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13581,11 +13581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-32.6999999999</y>
+            <y>-28.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13601,11 +13601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-33.4999999999</y>
+            <y>-29.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13621,11 +13621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-34.2999999999</y>
+            <y>-29.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13641,11 +13641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-35.0999999999</y>
+            <y>-30.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13661,11 +13661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-35.8999999999</y>
+            <y>-31.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13681,11 +13681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-36.6999999999</y>
+            <y>-31.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13701,11 +13701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-37.4999999999</y>
+            <y>-32.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13721,11 +13721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-38.2999999999</y>
+            <y>-33.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13741,11 +13741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-39.0999999999</y>
+            <y>-34.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13761,11 +13761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-39.8999999999</y>
+            <y>-34.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13781,11 +13781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-40.6999999999</y>
+            <y>-35.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13801,11 +13801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-41.4999999999</y>
+            <y>-36.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13821,11 +13821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-42.2999999999</y>
+            <y>-36.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13841,11 +13841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-43.0999999999</y>
+            <y>-37.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13861,11 +13861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-43.8999999999</y>
+            <y>-38.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13881,11 +13881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-44.6999999999</y>
+            <y>-38.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13901,11 +13901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-45.4999999999</y>
+            <y>-39.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13921,11 +13921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-46.2999999999</y>
+            <y>-40.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13941,11 +13941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-47.0999999999</y>
+            <y>-41.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13961,11 +13961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-47.8999999999</y>
+            <y>-41.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13981,11 +13981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-48.6999999999</y>
+            <y>-42.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14001,11 +14001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-49.4999999999</y>
+            <y>-43.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14021,11 +14021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-50.2999999999</y>
+            <y>-43.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14041,11 +14041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-51.0999999999</y>
+            <y>-44.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14061,11 +14061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-51.8999999999</y>
+            <y>-45.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14081,11 +14081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-52.6999999999</y>
+            <y>-45.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14101,11 +14101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-53.4999999999</y>
+            <y>-46.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14121,11 +14121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-54.2999999999</y>
+            <y>-47.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14141,11 +14141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-55.0999999999</y>
+            <y>-48.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14161,11 +14161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-55.8999999999</y>
+            <y>-48.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14181,11 +14181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-56.6999999999</y>
+            <y>-49.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14201,11 +14201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-57.4999999999</y>
+            <y>-50.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14221,11 +14221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-58.2999999999</y>
+            <y>-50.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14241,11 +14241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-59.0999999999</y>
+            <y>-51.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14261,11 +14261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-59.8999999999</y>
+            <y>-52.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14281,11 +14281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-60.6999999999</y>
+            <y>-52.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14301,11 +14301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-61.4999999999</y>
+            <y>-53.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14321,11 +14321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-62.2999999999</y>
+            <y>-54.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14341,11 +14341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-63.0999999999</y>
+            <y>-55.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14361,11 +14361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-63.8999999999</y>
+            <y>-55.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14381,11 +14381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-64.6999999999</y>
+            <y>-56.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14401,11 +14401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-65.4999999999</y>
+            <y>-57.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14421,11 +14421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-66.2999999999</y>
+            <y>-57.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14441,11 +14441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-67.0999999999</y>
+            <y>-58.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14461,11 +14461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-67.8999999999</y>
+            <y>-59.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14481,11 +14481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-68.6999999999</y>
+            <y>-59.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14501,11 +14501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-69.4999999999</y>
+            <y>-60.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14521,11 +14521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-70.2999999999</y>
+            <y>-61.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14541,11 +14541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-71.0999999999</y>
+            <y>-62.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14561,11 +14561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-71.8999999999</y>
+            <y>-62.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14581,11 +14581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-72.6999999999</y>
+            <y>-63.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14601,11 +14601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-73.4999999999</y>
+            <y>-64.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14621,11 +14621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-74.2999999999</y>
+            <y>-64.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14641,11 +14641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-75.0999999999</y>
+            <y>-65.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14661,11 +14661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-75.8999999999</y>
+            <y>-66.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14681,11 +14681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-76.6999999999</y>
+            <y>-66.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14701,11 +14701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-77.4999999999</y>
+            <y>-67.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14721,11 +14721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-78.2999999999</y>
+            <y>-68.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14741,11 +14741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-79.0999999999</y>
+            <y>-69.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14761,11 +14761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-79.8999999999</y>
+            <y>-69.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14781,11 +14781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-80.6999999999</y>
+            <y>-70.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14801,11 +14801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-81.4999999999</y>
+            <y>-71.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14821,11 +14821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-82.2999999999</y>
+            <y>-71.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14841,11 +14841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-83.0999999999</y>
+            <y>-72.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14861,11 +14861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-83.8999999999</y>
+            <y>-73.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14881,11 +14881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-84.6999999999</y>
+            <y>-73.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14901,11 +14901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-85.4999999999</y>
+            <y>-74.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14921,11 +14921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-86.2999999999</y>
+            <y>-75.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14941,11 +14941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-87.0999999999</y>
+            <y>-76.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14961,11 +14961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-87.8999999999</y>
+            <y>-76.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14981,11 +14981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-88.6999999999</y>
+            <y>-77.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15001,11 +15001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-89.5</y>
+            <y>-78.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15021,11 +15021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-90.3000000000</y>
+            <y>-78.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15041,11 +15041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-91.1000000000</y>
+            <y>-79.5000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15061,11 +15061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-91.9000000000</y>
+            <y>-80.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15081,11 +15081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-92.7000000000</y>
+            <y>-80.9000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15101,11 +15101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-93.5000000000</y>
+            <y>-81.6000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15121,11 +15121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-94.3000000000</y>
+            <y>-82.3000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15141,11 +15141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-95.1000000000</y>
+            <y>-83.0000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15161,11 +15161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-95.9000000000</y>
+            <y>-83.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15181,11 +15181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-96.7000000000</y>
+            <y>-84.4000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15201,11 +15201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-97.5000000000</y>
+            <y>-85.1000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15221,11 +15221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-98.3000000000</y>
+            <y>-85.8000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>8.0</exact>
+          <exact>7.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>

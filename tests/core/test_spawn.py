@@ -196,7 +196,7 @@ def test_no_phantom_where_the_hidden_area_behind_the_car_is_too_small(crossing) 
 
 def test_no_phantom_behind_slow_or_far_cars(crossing) -> None:
     slow = obstacles([(200, 1.75, 0.0, np.pi / 2, 0.3, CAR_L, CAR_W, False)])
-    sp, _ = spawn(crossing, slow)
+    sp, _ = spawn(crossing, slow, cfg=SpawnConfig(moving_speed=0.5))
     assert dynamic(sp) == []  # 0.3 m/s is below moving_speed (0.5 m/s)
     # 47 m away: beyond d_max = 40 m (but within the 50 m sensor range).
     sp, _ = spawn(crossing, ego=(-45.0, -1.75))
