@@ -118,8 +118,7 @@ class _Path:
     w_hi: np.ndarray
     table_u: np.ndarray
     org_u: np.ndarray
-    table_s: np.ndarray
-    org_s: np.ndarray
+    kseg: np.ndarray  # (N, T) segment of the coasting pose at each step
     f4: dict[str, np.ndarray]  # flat (N*T,) float32 per-segment tables for the intervals
 
 
@@ -157,7 +156,7 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
     eu = a * cphi + b * sphi
     ew = a * sphi + b * cphi
     table_u, org_u = _bin_counts(np.where(mono[:, None], u, 0.0), _BIN)
-    table_s, org_s = _bin_counts(s, _BIN)
+    kseg = _segment_of(s[:, :-1], v0[:, None] * al.t[None, :], "right")
     u_lo = np.minimum(u[:, :-1], u[:, 1:]) - eu
     u_hi = np.maximum(u[:, :-1], u[:, 1:]) + eu
     w_lo = np.minimum(w[:, :-1], w[:, 1:]) - ew
@@ -171,16 +170,19 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
         "mdx": mdx,
         "mdy": mdy,
         "seg": seg,
-        "inv_e1": _inverse((ch * mdx + sh * mdy).astype(np.float32)),  # 1 / motion along
-        "inv_e2": _inverse((ch * mdy - sh * mdx).astype(np.float32)),  # the ego axes
+        "s0": s[:, :-1],
+        "s1": s[:, 1:],
         "v_e1": rx0 * ch + ry0 * sh,  # vertex on the ego axes
         "v_e2": ry0 * ch - rx0 * sh,
-        "u_lo": u_lo,
-        "u_hi": u_hi,
-        "w_lo": w_lo,
-        "w_hi": w_hi,
+        "u_mid": 0.5 * (u_lo + u_hi),
+        "u_half": 0.5 * (u_hi - u_lo),
+        "w_mid": 0.5 * (w_lo + w_hi),
+        "w_half": 0.5 * (w_hi - w_lo),
     }
     f4 = {k: np.ascontiguousarray(v, dtype=np.float32).ravel() for k, v in tables.items()}
+    # 1 / motion along the ego axes
+    f4["inv_e1"] = _inverse((ch * mdx + sh * mdy).astype(np.float32).ravel())
+    f4["inv_e2"] = _inverse((ch * mdy - sh * mdx).astype(np.float32).ravel())
     return _Path(
         v0=v0,
         vx=vx,
@@ -201,8 +203,7 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
         w_hi=w_hi,
         table_u=table_u,
         org_u=org_u,
-        table_s=table_s,
-        org_s=org_s,
+        kseg=kseg,
         f4=f4,
     )
 
@@ -243,7 +244,7 @@ def _coasting(al: Aligned, path: _Path, a: float, b: float) -> np.ndarray:
     step (one pose per trajectory and step, shared by all predictions)."""
     n, steps = al.n, al.steps
     arc = path.v0[:, None] * al.t[None, :]
-    nk = np.arange(n)[:, None] * steps + _segment_of(path.s[:, :-1], arc, "right")
+    nk = np.arange(n)[:, None] * steps + path.kseg
 
     def at(x):
         return x.ravel()[nk]
@@ -274,23 +275,24 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     pu = pa * cpsi + pb * spsi
     pw = pa * spsi + pb * cpsi
 
-    # segment window per candidate from the u-range (monotone rows) and reachability
+    # segment window per candidate from the u-range (monotone rows) and reachability: at
+    # step t the ego is at an arc length <= v0 t, i.e. on a segment <= the coasting one
     reach_u = path.eu_max[cn] + pu
     k_lo = np.maximum(_lookup(path.table_u, path.org_u, cn, uc - reach_u, up=False) - 1, 0)
     k_hi = np.minimum(_lookup(path.table_u, path.org_u, cn, uc + reach_u, up=True) - 1, steps - 1)
     mono = path.mono[cn]
     k_lo = np.where(mono, k_lo, 0)
     k_hi = np.where(mono, k_hi, steps - 1)
-    v0t_c = path.v0[cn] * t[ctt]
-    k_hi = np.minimum(k_hi, _lookup(path.table_s, path.org_s, cn, v0t_c, up=True) - 1)
+    nt = cn * steps + ctt
+    k_hi = np.minimum(k_hi, path.kseg.ravel()[nt])
     count = np.maximum(k_hi - k_lo + 1, 0)
     total = int(count.sum())
     empty = (np.zeros(0, np.int64),) * 4 + (np.zeros(0),) * 2
     if total == 0:
         return empty
-    owner = np.repeat(np.arange(ci.size, dtype=np.int64), count)
-    base = cn * steps + k_lo - (np.cumsum(count) - count)
-    nk = base[owner] + np.arange(total)
+    owner = np.repeat(np.arange(ci.size), count)
+    nk = np.repeat(cn * steps + k_lo - (np.cumsum(count) - count), count)
+    nk += np.arange(total)
 
     # The per-(candidate, segment) work runs in float32 (3x faster than float64 here) in
     # coordinates relative to each trajectory's start, i.e. within ~100 m: rounding is
@@ -302,46 +304,99 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     def per_nk(name: str) -> np.ndarray:
         return tab[name].take(nk)
 
-    def per_cand(x: np.ndarray) -> np.ndarray:
-        return x.astype(f4).take(owner)
+    v0t_c = path.v0[cn] * t[ctt]
+    c4 = np.stack([uc, wc, pu + 1e-3, pw + 1e-3, qx, qy, fc, fs, pa, pb, v0t_c]).astype(f4)
 
-    cu, cw = per_cand(uc), per_cand(wc)
-    bu, bw = per_cand(pu + 1e-3), per_cand(pw + 1e-3)
-    hit = (cu + bu >= per_nk("u_lo")) & (cu - bu <= per_nk("u_hi"))
-    hit &= (cw + bw >= per_nk("w_lo")) & (cw - bw <= per_nk("w_hi"))
+    def per_cand(j: int) -> np.ndarray:
+        return c4[j].take(owner)
+
+    hit = np.abs(per_cand(0) - per_nk("u_mid")) <= per_cand(2) + per_nk("u_half")
+    hit &= np.abs(per_cand(1) - per_nk("w_mid")) <= per_cand(3) + per_nk("w_half")
     sel = np.flatnonzero(hit)
     if sel.size == 0:
         return empty
     owner, nk = owner[sel], nk[sel]
 
-    # exact arc-length interval on each segment (separating axes, linear in sigma)
+    # exact arc-length interval on each segment (separating axes, linear in sigma): on each
+    # axis the projection p(sigma) = -(p0 + sigma q) must satisfy |p| <= r, i.e. sigma in
+    # [c - h, c + h] with c = p0 / q, h = r / |q| (1/q from _inverse: huge where q = 0)
     hc, hs = per_nk("ch"), per_nk("sh")
-    qx4, qy4 = per_cand(qx), per_cand(qy)
-    fc4, fs4 = per_cand(fc), per_cand(fs)
-    pa4, pb4 = per_cand(pa), per_cand(pb)
-    mx, my = per_nk("mdx"), per_nk("mdy")
+    qx4, qy4 = per_cand(4), per_cand(5)
+    fc4, fs4 = per_cand(6), per_cand(7)
+    pa4, pb4 = per_cand(8), per_cand(9)
     a4, b4 = f4(a), f4(b)
-    ct = np.abs(hc * fc4 + hs * fs4)
-    st = np.abs(hc * fs4 - hs * fc4)
-    lo = np.zeros(nk.size, dtype=f4)
+    ct = hc * fc4
+    ct += hs * fs4
+    np.abs(ct, out=ct)
+    st = hc * fs4
+    st -= hs * fc4
+    np.abs(st, out=st)
     seg4 = per_nk("seg")
-    hi = seg4.copy()
-    p0 = per_nk("v_e1") - (qx4 * hc + qy4 * hs)
-    _axis(lo, hi, p0, per_nk("inv_e1"), a4 + pa4 * ct + pb4 * st)
-    p0 = per_nk("v_e2") - (qy4 * hc - qx4 * hs)
-    _axis(lo, hi, p0, per_nk("inv_e2"), b4 + pa4 * st + pb4 * ct)
-    dx, dy = per_nk("rx") - qx4, per_nk("ry") - qy4
-    inv = _inverse(mx * fc4 + my * fs4)
-    _axis(lo, hi, dx * fc4 + dy * fs4, inv, pa4 + a4 * ct + b4 * st)
-    inv = _inverse(my * fc4 - mx * fs4)
-    _axis(lo, hi, dy * fc4 - dx * fs4, inv, pb4 + a4 * st + b4 * ct)
 
-    sk = path.s[:, :-1].ravel().take(nk)
-    s1 = sk + lo
+    def axis(lo, hi, p0, inv, ainv, r):
+        p0 *= inv
+        r *= ainv
+        if lo is None:
+            lo = p0 - r
+            np.maximum(lo, 0.0, out=lo)
+            p0 += r
+            hi = np.minimum(p0, seg4, out=p0)
+            return lo, hi
+        p0 -= r
+        np.maximum(lo, p0, out=lo)
+        p0 += r
+        p0 += r
+        np.minimum(hi, p0, out=hi)
+        return lo, hi
+
+    # ego axes: p0 = q.e - v.e, 1/q from the tables
+    p0 = qx4 * hc
+    p0 += qy4 * hs
+    p0 -= per_nk("v_e1")
+    r = pa4 * ct
+    r += pb4 * st
+    r += a4
+    inv = per_nk("inv_e1")
+    lo, hi = axis(None, None, p0, inv, np.abs(inv), r)
+    p0 = qy4 * hc
+    p0 -= qx4 * hs
+    p0 -= per_nk("v_e2")
+    r = pa4 * st
+    r += pb4 * ct
+    r += b4
+    inv = per_nk("inv_e2")
+    axis(lo, hi, p0, inv, np.abs(inv), r)
+    # phantom axes: p0 = (q - vertex).f, q = motion.f
+    dx = qx4 - per_nk("rx")
+    dy = qy4 - per_nk("ry")
+    mx, my = per_nk("mdx"), per_nk("mdy")
+    q = mx * fc4
+    q += my * fs4
+    inv = _inverse(q)
+    p0 = dx * fc4
+    p0 += dy * fs4
+    r = a4 * ct
+    r += b4 * st
+    r += pa4
+    axis(lo, hi, p0, inv, np.abs(inv), r)
+    q = my * fc4
+    q -= mx * fs4
+    inv = _inverse(q)
+    p0 = dy * fc4
+    p0 -= dx * fs4
+    r = a4 * st
+    r += b4 * ct
+    r += pb4
+    axis(lo, hi, p0, inv, np.abs(inv), r)
+
+    s1 = per_nk("s0")
+    s2 = s1 + hi
+    s1 += lo
     # pieces reaching the segment's end end exactly at the next vertex, so that float32
     # rounding cannot open a spurious gap between adjacent pieces
-    s2 = np.maximum(sk + hi, path.s[:, 1:].ravel().take(nk) * (hi >= seg4))
-    s2 = np.minimum(s2, v0t_c.take(owner))
+    end = hi >= seg4
+    np.maximum(s2, per_nk("s1") * end, out=s2)
+    np.minimum(s2, per_cand(10), out=s2)
     keep = np.flatnonzero(s2 >= s1)
     if keep.size == 0:
         return empty
@@ -350,37 +405,44 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     # merge contiguous pieces of one (n, p, t) into runs; two runs per step are kept apart
     # (a third or later one is merged into the second: conservative, and only possible on
     # paths that come back to the phantom)
-    first = np.ones(owner.size, bool)
-    first[1:] = owner[1:] != owner[:-1]
+    first = np.empty(owner.size, bool)
+    first[0] = True
+    np.not_equal(owner[1:], owner[:-1], out=first[1:])
     new_run = first.copy()
-    new_run[1:] |= s1[1:] > s2[:-1] + 1e-6
-    run = np.cumsum(new_run) - 1
-    slot = np.minimum(run - np.maximum.accumulate(run * first), 1)
+    new_run[1:] |= s1[1:] > s2[:-1] + f4(1e-6)
+    run = np.cumsum(new_run, dtype=np.int32)
+    run -= 1
+    slot = np.maximum.accumulate(run * first)
+    np.subtract(run, slot, out=slot)
+    np.minimum(slot, 1, out=slot)
     key = owner * 2 + slot
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    r_s1 = np.minimum.reduceat(s1, starts)
-    r_s2 = np.maximum.reduceat(s2, starts)
+    r_s1 = np.minimum.reduceat(s1, starts).astype(np.float64)
+    r_s2 = np.maximum.reduceat(s2, starts).astype(np.float64)
     r_own = owner[starts]
 
-    # arc-length interval -> deceleration interval (s_b decreases monotonically with a)
+    # arc-length interval -> deceleration interval (s_b decreases monotonically with a);
+    # arc lengths beyond v0 t (float32) are reached by coasting: exactly v0 t
     rv0, rt = path.v0[cn[r_own]], t[ctt[r_own]]
-    still = rv0 * rt <= 0.0
+    reach = rv0 * rt
+    r_s2 = np.where(r_s2 >= reach.astype(f4), reach, r_s2)
+    still = reach <= 0.0
     a_lo = np.where(still, 0.0, _decel(r_s2, rv0, rt))
     a_hi = np.where(still, np.inf, _decel(r_s1, rv0, rt))
     return cn[r_own], cpi[r_own], ctt[r_own], slot[starts], a_lo, a_hi
 
 
 def _chain_end(lo_d: np.ndarray, hi_d: np.ndarray) -> np.ndarray:
-    """Smallest a >= 0 not covered by the closed intervals [lo_d, hi_d] (slots x rows;
+    """Smallest a >= 0 not covered by the closed intervals [lo_d, hi_d] (rows x slots;
     empty slots lo = inf): intervals sorted by lower end, cumulative max of upper ends."""
-    order = np.argsort(lo_d, axis=0)
-    lo_s = np.take_along_axis(lo_d, order, axis=0)
-    hi_s = np.take_along_axis(hi_d, order, axis=0)
-    reach = np.maximum.accumulate(hi_s, axis=0)
-    gap = lo_s[1:] > reach[:-1]
-    j = np.where(gap.any(axis=0), np.argmax(gap, axis=0), lo_d.shape[0] - 1)
-    end = reach[j, np.arange(lo_d.shape[1])]
-    return np.where(lo_s[0] > 0.0, 0.0, end)
+    order = np.argsort(lo_d, axis=1)
+    lo_s = np.take_along_axis(lo_d, order, axis=1)
+    hi_s = np.take_along_axis(hi_d, order, axis=1)
+    reach = np.maximum.accumulate(hi_s, axis=1)
+    gap = lo_s[:, 1:] > reach[:, :-1]
+    j = np.where(gap.any(axis=1), np.argmax(gap, axis=1), lo_d.shape[1] - 1)
+    end = reach[np.arange(lo_d.shape[0]), j]
+    return np.where(lo_s[:, 0] > 0.0, 0.0, end)
 
 
 def required_deceleration(al: Aligned) -> np.ndarray:
@@ -419,9 +481,9 @@ def required_deceleration(al: Aligned) -> np.ndarray:
 
     i_n, i_p, i_t, i_slot, a_lo, a_hi = _intervals(al, path, ci, a, b)
     col = np.searchsorted(rows, i_n * p + i_p)
-    lo_d = np.full((2 * steps, rows.size), np.inf)
-    hi_d = np.full((2 * steps, rows.size), -np.inf)
-    lo_d[i_t * 2 + i_slot, col] = a_lo
-    hi_d[i_t * 2 + i_slot, col] = a_hi
+    lo_d = np.full((rows.size, 2 * steps), np.inf)
+    hi_d = np.full((rows.size, 2 * steps), -np.inf)
+    lo_d[col, i_t * 2 + i_slot] = a_lo
+    hi_d[col, i_t * 2 + i_slot] = a_hi
     out.ravel()[rows] = _chain_end(lo_d, hi_d)
     return out
