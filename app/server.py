@@ -18,6 +18,7 @@ import contextlib
 import io
 import math
 import socket
+import sys
 import threading
 import time
 import traceback
@@ -505,8 +506,14 @@ class Inspector:
     def _on_step(self) -> None:
         if getattr(self._quiet, "on", False):
             return
+        try:
+            step = float(self.h_step.value)
+        except (TypeError, ValueError):
+            step = math.nan
+        if not math.isfinite(step):  # a hostile or broken client: ignore it
+            return
         with self._lock:
-            self.step = max(0, int(round(float(self.h_step.value))))
+            self.step = int(np.clip(round(step), 0, 10**9))
         self.refresh()
 
     def step_by(self, d: int) -> None:
@@ -531,17 +538,39 @@ class Inspector:
             self.speed = SPEEDS.get(self.h_speed.value, 1.0)
 
     def _on_thresholds(self) -> None:
-        limits = {}
-        for name in METRIC_UI:
-            if self.h_enable[name].value:
-                v = float(self.h_value[name].value)
-                if math.isfinite(v):
-                    limits[name] = v
+        if getattr(self._quiet, "on", False):
+            return
+        limits, fixed = {}, {}
+        # Read the controls and store the limits in one critical section: callbacks run
+        # on viser's thread pool, and one that read the controls before a newer change
+        # must not store its stale reading after the newer callback (latest wins).
         with self._lock:
+            for name, (lo, hi, _, init, _) in METRIC_UI.items():
+                raw = self.h_value[name].value
+                try:
+                    v = float(raw)
+                except (TypeError, ValueError):
+                    v = math.nan
+                # A client can send any number (the slider's range is only enforced in
+                # the page): clamp to the range, keep the last good value for NaN.
+                ok = (
+                    min(max(v, lo), hi) if not math.isnan(v) else float(self.limits.get(name, init))
+                )
+                if ok != v:
+                    fixed[name] = ok
+                if self.h_enable[name].value:
+                    limits[name] = ok
             self.limits = limits
             self.occlusion = bool(self.h_occlusion.value)
             self._adopt_cached()
             self._wake.notify_all()
+        if fixed:  # show every client the value actually used
+            self._quiet.on = True
+            try:
+                for name, v in fixed.items():
+                    self.h_value[name].value = v
+            finally:
+                self._quiet.on = False
         self.refresh()
 
     def set_limits(self, limits: dict[str, float], occlusion: bool | None = None) -> None:
@@ -679,7 +708,13 @@ class Inspector:
                     self.last_error = f"run {key[0]} ({key_label(key)}) failed: {msg}"
                     if self.live is not None and self.live.key == key:
                         self.live = None
-                traceback.print_exc()
+                from occluscope.core.assess import ThresholdError
+                from occluscope.core.simulation import SimulationError
+
+                if isinstance(e, SimulationError | ThresholdError | UserError):
+                    print(f"occluscope: {self.last_error}", file=sys.stderr, flush=True)
+                else:  # a bug: the server log gets the traceback, the page the message
+                    traceback.print_exc()
             self.refresh()
 
     def _produce(self, key: RunKey) -> None:
