@@ -33,7 +33,7 @@ DT = 0.1
 # Road networks
 
 
-def intersection() -> RoadMap:
+def intersection(filter_lane: bool = False) -> RoadMap:
     """A four-way intersection at the origin, one lane per direction on each arm.
 
     Ids: arms 1 (south, northbound in), 2 (south, southbound out), 3 (north, northbound
@@ -86,6 +86,23 @@ def intersection() -> RoadMap:
     )
     L[33] = roads.make_lanelet(33, roads.straight((xb, -BOX), s, ARM), BIKE, types=("bicycleLane",))
     links += [(31, 32), (32, 33)]
+    if filter_lane:
+        # Eastbound, along the left edge of the west arm's lane and straight on: where
+        # cyclists filter past cars queueing at the intersection.
+        yf = -0.35
+        L[34] = roads.make_lanelet(
+            34, roads.straight((-BOX - ARM, yf), e, ARM), 0.9, types=("bicycleLane",)
+        )
+        L[35] = roads.make_lanelet(
+            35,
+            roads.straight((-BOX, yf), e, 2 * BOX, 0.5),
+            0.9,
+            types=("bicycleLane", "intersection"),
+        )
+        L[36] = roads.make_lanelet(
+            36, roads.straight((BOX, yf), e, ARM), 0.9, types=("bicycleLane",)
+        )
+        links += [(34, 35), (35, 36)]
     roads.connect(L, links)
     return roads.road_map(L)
 
@@ -171,7 +188,7 @@ class Spec:
 SPECS: dict[str, Spec] = {
     # Hidden road users are quick (a cyclist at 6-8 m/s, a pedestrian running at 3 m/s):
     # they emerge inside the ego's stopping distance unless it slowed down beforehand.
-    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 7.0, 6.5, 0.0, 0.4, 0.0, 1.35),
+    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 5.0, 6.6, 0.0, 0.4, 0.0, 1.4),
     "left-turn-truck": Spec(45.0, 7.6, 20.0, 7.0, 7.5, 0.0, 0.5, 0.0),
     "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 3.0, 8.4, 7.32),
     "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 3.0, 4.8, 3.63),
@@ -205,6 +222,25 @@ def timed(
     return along(line, s0, speeds)
 
 
+def waiting(
+    line: np.ndarray,
+    s_start: float,
+    creep: float,
+    s_stop: float,
+    t_go: float,
+    v_go: float,
+    k: int,
+    accel: float = 1.5,
+) -> np.ndarray:
+    """States of a vehicle that creeps at `creep` m/s from arc length s_start up to
+    s_stop, waits there until t_go, then pulls away at `accel` up to v_go."""
+    t = np.arange(k) * DT
+    t_stop = max(s_stop - s_start, 0.0) / creep if creep > 0 else 0.0
+    speeds = np.where(t < t_stop, creep, 0.0)
+    speeds = np.where(t >= t_go, np.minimum(v_go, accel * (t - t_go)), speeds)
+    return along(line, s_start, speeds)
+
+
 def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
     """Arc length of the point of `line` nearest to xy (its projection)."""
     return float(shapely.LineString(line).project(shapely.Point(xy)))
@@ -215,23 +251,31 @@ def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
     intersection from the west (it waits to turn); a cyclist filters past it on its left,
     hidden from the ego by the car until it clears the car's front, and crosses the ego's
     turning path (conflict point x = -0.2, y = -1.75 + hidden_offset). The car's centre
-    is at x = -7.5 at occluder_time."""
-    road = intersection()
+    is at x = -7.5 at t = 0."""
+    road = intersection(filter_lane=True)
     k = _steps(spec.duration)
     car_line = route_line(road, [7, 20, 5])
-    car = timed(car_line, _arc_length_at(car_line, (-BOX - 2.25, -LANE / 2)),
-                spec.occluder_time, spec.occluder_speed, 0.0, k)
+    # Creeps on from x = -7.5 (its front at the box edge), pulls away at t = 7.5 s.
+    s0 = _arc_length_at(car_line, (-BOX - 2.25, -LANE / 2))
+    car = waiting(car_line, s0, spec.occluder_speed, np.inf, 7.5, 6.0, k)
     obstacles = [mover(101, AgentType.CAR, "car", 4.5, 1.8, car)]
     if hidden:
         y = -LANE / 2 + spec.hidden_offset
-        line = route_line(road, [7, 20, 5]) + np.array([0.0, spec.hidden_offset])
+        line = route_line(road, [34, 35, 36])
         x_conf = -BOX + float(np.sqrt((BOX + LANE / 2) ** 2 - (y + BOX) ** 2))
-        bike = timed(line, _arc_length_at(line, (x_conf, y)), spec.hidden_time,
-                     spec.hidden_speed, spec.hidden_delay, k)
+        bike = timed(
+            line,
+            _arc_length_at(line, (x_conf, y)),
+            spec.hidden_time,
+            spec.hidden_speed,
+            spec.hidden_delay,
+            k,
+        )
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
-                    spec.duration)
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
     return World("left-turn-cyclist", "", DT, road, tuple(obstacles), prob)
 
 
@@ -244,17 +288,27 @@ def left_turn_truck(spec: Spec, hidden: bool) -> World:
     road = intersection()
     k = _steps(spec.duration)
     line = route_line(road, [4, 14, 2])
-    truck = timed(line, _arc_length_at(line, (-LANE / 2, 12.0)), spec.occluder_time,
-                  spec.occluder_speed, 0.0, k)
+    # Creeps up to the box edge (front 0.15 m short of it), waits, pulls away at t = 10 s.
+    s_front = _arc_length_at(line, (-LANE / 2, BOX + 0.15)) - 4.5
+    truck = waiting(
+        line, s_front - spec.occluder_speed * 3.5, spec.occluder_speed, s_front, 10.0, 6.0, k
+    )
     obstacles = [mover(101, AgentType.TRUCK, "truck", 9.0, 2.5, truck)]
     if hidden:
         bline = route_line(road, [31, 32, 33])
-        bike = timed(bline, _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)), spec.hidden_time,
-                     spec.hidden_speed, spec.hidden_delay, k)
+        bike = timed(
+            bline,
+            _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)),
+            spec.hidden_time,
+            spec.hidden_speed,
+            spec.hidden_delay,
+            k,
+        )
         obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
     goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal,
-                    spec.duration)
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
     return World("left-turn-truck", "", DT, road, tuple(obstacles), prob)
 
 

@@ -7160,6 +7160,1190 @@
     <predecessor ref="32"/>
     <laneletType>bicycleLane</laneletType>
   </lanelet>
+  <lanelet id="34">
+    <leftBound>
+      <point>
+        <x>-65.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-64.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-63.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-62.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-61.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-60.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-59.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-58.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-57.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-56.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-55.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-54.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-53.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-52.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-51.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-50.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-49.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-48.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-47.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-46.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-45.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-44.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-43.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-42.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-41.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-40.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-39.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-38.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-37.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-36.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-35.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-34.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-33.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-32.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-31.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-30.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-29.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-28.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-27.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-26.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-25.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-24.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-23.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-22.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-21.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-20.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-19.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-18.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-17.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-16.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-15.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-14.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-13.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-12.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-11.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-10.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-9.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-8.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-7.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-6.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>-65.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-64.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-63.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-62.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-61.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-60.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-59.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-58.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-57.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-56.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-55.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-54.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-53.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-52.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-51.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-50.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-49.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-48.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-47.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-46.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-45.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-44.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-43.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-42.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-41.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-40.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-39.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-38.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-37.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-36.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-35.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-34.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-33.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-32.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-31.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-30.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-29.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-28.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-27.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-26.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-25.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-24.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-23.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-22.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-21.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-20.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-19.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-18.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-17.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-16.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-15.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-14.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-13.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-12.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-11.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-10.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-9.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-8.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-7.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-6.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-5.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <successor ref="35"/>
+    <laneletType>bicycleLane</laneletType>
+  </lanelet>
+  <lanelet id="35">
+    <leftBound>
+      <point>
+        <x>-5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-4.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-4.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-3.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-3.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-2.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-2.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-1.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-1.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-0.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-0.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>0.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>0.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>1.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>1.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>2.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>2.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>3.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>3.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>4.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>4.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>-5.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-4.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-4.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-3.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-3.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-2.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-2.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-1.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-1.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-0.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-0.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>0.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>0.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>1.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>1.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>2.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>2.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>3.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>3.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>4.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>4.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>5.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <predecessor ref="34"/>
+    <successor ref="36"/>
+    <laneletType>bicycleLane</laneletType>
+    <laneletType>intersection</laneletType>
+  </lanelet>
+  <lanelet id="36">
+    <leftBound>
+      <point>
+        <x>5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>6.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>7.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>8.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>9.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>10.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>11.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>12.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>13.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>14.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>15.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>16.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>17.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>18.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>19.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>20.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>21.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>22.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>23.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>24.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>25.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>26.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>27.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>28.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>29.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>30.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>31.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>32.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>33.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>34.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>35.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>36.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>37.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>38.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>39.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>40.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>41.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>42.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>43.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>44.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>45.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>46.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>47.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>48.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>49.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>50.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>51.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>52.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>53.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>54.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>55.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>56.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>57.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>58.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>59.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>60.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>61.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>62.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>63.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>64.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>65.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>5.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>6.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>7.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>8.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>9.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>10.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>11.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>12.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>13.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>14.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>15.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>16.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>17.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>18.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>19.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>20.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>21.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>22.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>23.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>24.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>25.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>26.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>27.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>28.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>29.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>30.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>31.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>32.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>33.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>34.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>35.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>36.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>37.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>38.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>39.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>40.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>41.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>42.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>43.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>44.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>45.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>46.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>47.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>48.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>49.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>50.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>51.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>52.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>53.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>54.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>55.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>56.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>57.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>58.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>59.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>60.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>61.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>62.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>63.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>64.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>65.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <predecessor ref="35"/>
+    <laneletType>bicycleLane</laneletType>
+  </lanelet>
   <dynamicObstacle id="101">
     <type>car</type>
     <shape>
@@ -8673,7 +9857,7 @@
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-2.0</exact>
         </acceleration>
       </state>
       <state>
@@ -8682,18 +9866,18 @@
         </time>
         <position>
           <point>
-            <x>-4.5</x>
+            <x>-4.5199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-1.2499999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8702,18 +9886,18 @@
         </time>
         <position>
           <point>
-            <x>-4.4600000000</x>
+            <x>-4.5124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.1500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8722,18 +9906,18 @@
         </time>
         <position>
           <point>
-            <x>-4.4199999999</x>
+            <x>-4.4899999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.3000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8742,18 +9926,18 @@
         </time>
         <position>
           <point>
-            <x>-4.3799999999</x>
+            <x>-4.4525000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.4500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8762,18 +9946,18 @@
         </time>
         <position>
           <point>
-            <x>-4.3399999999</x>
+            <x>-4.3999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.6000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8782,18 +9966,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2999999999</x>
+            <x>-4.3324999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.75</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8802,18 +9986,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2599999999</x>
+            <x>-4.25</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.8999999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8822,18 +10006,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2199999999</x>
+            <x>-4.1524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.0500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8842,18 +10026,18 @@
         </time>
         <position>
           <point>
-            <x>-4.18</x>
+            <x>-4.0399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.2000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8862,18 +10046,18 @@
         </time>
         <position>
           <point>
-            <x>-4.1400000000</x>
+            <x>-3.9124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.3500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8882,18 +10066,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0999999999</x>
+            <x>-3.7699999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.5</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8902,18 +10086,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0599999999</x>
+            <x>-3.6124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.6499999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8922,18 +10106,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0199999999</x>
+            <x>-3.4399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.8000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8942,18 +10126,18 @@
         </time>
         <position>
           <point>
-            <x>-3.9799999999</x>
+            <x>-3.2524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.9500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8962,18 +10146,18 @@
         </time>
         <position>
           <point>
-            <x>-3.9399999999</x>
+            <x>-3.0499999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.1000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8982,18 +10166,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8999999999</x>
+            <x>-2.8324999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.25</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9002,18 +10186,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8599999999</x>
+            <x>-2.5999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.3999999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9022,18 +10206,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8200000000</x>
+            <x>-2.3524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.5500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9042,18 +10226,18 @@
         </time>
         <position>
           <point>
-            <x>-3.7799999999</x>
+            <x>-2.0899999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.7000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9062,18 +10246,18 @@
         </time>
         <position>
           <point>
-            <x>-3.7399999999</x>
+            <x>-1.8125</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.8500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9082,18 +10266,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6999999999</x>
+            <x>-1.5199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9102,18 +10286,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6599999999</x>
+            <x>-1.2124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.1500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9122,18 +10306,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6199999999</x>
+            <x>-0.8900000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.3000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9142,18 +10326,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5799999999</x>
+            <x>-0.5524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.4500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9162,18 +10346,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5399999999</x>
+            <x>-0.2000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.6000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9182,18 +10366,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5</x>
+            <x>0.1675000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.75</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9202,18 +10386,18 @@
         </time>
         <position>
           <point>
-            <x>-3.4599999999</x>
+            <x>0.5499999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.9000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9222,18 +10406,18 @@
         </time>
         <position>
           <point>
-            <x>-3.4199999999</x>
+            <x>0.9475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.0500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9242,18 +10426,18 @@
         </time>
         <position>
           <point>
-            <x>-3.3799999999</x>
+            <x>1.3599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.2000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9262,18 +10446,18 @@
         </time>
         <position>
           <point>
-            <x>-3.3399999999</x>
+            <x>1.7875000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.3500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9282,18 +10466,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2999999999</x>
+            <x>2.2300000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.5</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9302,18 +10486,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2599999999</x>
+            <x>2.6875</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.6500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9322,18 +10506,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2199999999</x>
+            <x>3.1599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.8000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9342,18 +10526,18 @@
         </time>
         <position>
           <point>
-            <x>-3.1799999999</x>
+            <x>3.6475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.9500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9362,18 +10546,18 @@
         </time>
         <position>
           <point>
-            <x>-3.1400000000</x>
+            <x>4.1500000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.1000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9382,18 +10566,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0999999999</x>
+            <x>4.6675000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.25</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9402,18 +10586,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0599999999</x>
+            <x>5.2000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.4000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9422,18 +10606,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0199999999</x>
+            <x>5.7475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.5500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9442,18 +10626,18 @@
         </time>
         <position>
           <point>
-            <x>-2.9799999999</x>
+            <x>6.3100000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.7000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9462,18 +10646,18 @@
         </time>
         <position>
           <point>
-            <x>-2.9399999999</x>
+            <x>6.8875000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.8500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9482,18 +10666,18 @@
         </time>
         <position>
           <point>
-            <x>-2.8999999999</x>
+            <x>7.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>0.7499999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9502,12 +10686,12 @@
         </time>
         <position>
           <point>
-            <x>-2.8599999999</x>
+            <x>8.0799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9522,12 +10706,12 @@
         </time>
         <position>
           <point>
-            <x>-2.8199999999</x>
+            <x>8.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9542,12 +10726,12 @@
         </time>
         <position>
           <point>
-            <x>-2.7799999999</x>
+            <x>9.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9562,12 +10746,12 @@
         </time>
         <position>
           <point>
-            <x>-2.7399999999</x>
+            <x>9.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9582,12 +10766,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6999999999</x>
+            <x>10.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9602,12 +10786,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6599999999</x>
+            <x>11.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9622,12 +10806,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6199999999</x>
+            <x>11.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9642,12 +10826,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5799999999</x>
+            <x>12.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9662,12 +10846,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5399999999</x>
+            <x>12.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9682,12 +10866,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5</x>
+            <x>13.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9702,12 +10886,12 @@
         </time>
         <position>
           <point>
-            <x>-2.4599999999</x>
+            <x>14.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9722,12 +10906,12 @@
         </time>
         <position>
           <point>
-            <x>-2.4199999999</x>
+            <x>14.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9742,12 +10926,12 @@
         </time>
         <position>
           <point>
-            <x>-2.3799999999</x>
+            <x>15.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9762,12 +10946,12 @@
         </time>
         <position>
           <point>
-            <x>-2.3399999999</x>
+            <x>15.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9782,12 +10966,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2999999999</x>
+            <x>16.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9802,12 +10986,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2599999999</x>
+            <x>17.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9822,12 +11006,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2199999999</x>
+            <x>17.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9842,12 +11026,12 @@
         </time>
         <position>
           <point>
-            <x>-2.1799999999</x>
+            <x>18.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9862,12 +11046,12 @@
         </time>
         <position>
           <point>
-            <x>-2.1399999999</x>
+            <x>18.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9882,12 +11066,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0999999999</x>
+            <x>19.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9902,12 +11086,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0599999999</x>
+            <x>20.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9922,12 +11106,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0199999999</x>
+            <x>20.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9942,12 +11126,12 @@
         </time>
         <position>
           <point>
-            <x>-1.9799999999</x>
+            <x>21.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9962,12 +11146,12 @@
         </time>
         <position>
           <point>
-            <x>-1.9399999999</x>
+            <x>21.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9982,12 +11166,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8999999999</x>
+            <x>22.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10002,12 +11186,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8599999999</x>
+            <x>23.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10022,12 +11206,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8199999999</x>
+            <x>23.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10042,12 +11226,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7799999999</x>
+            <x>24.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10062,12 +11246,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7399999999</x>
+            <x>24.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10082,12 +11266,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6999999999</x>
+            <x>25.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10102,12 +11286,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6599999999</x>
+            <x>26.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10122,12 +11306,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6199999999</x>
+            <x>26.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10142,12 +11326,12 @@
         </time>
         <position>
           <point>
-            <x>-1.5799999999</x>
+            <x>27.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10162,12 +11346,12 @@
         </time>
         <position>
           <point>
-            <x>-1.5399999999</x>
+            <x>27.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10182,12 +11366,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4999999999</x>
+            <x>28.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10202,12 +11386,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4599999999</x>
+            <x>29.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10222,12 +11406,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4199999999</x>
+            <x>29.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10242,12 +11426,12 @@
         </time>
         <position>
           <point>
-            <x>-1.3799999999</x>
+            <x>30.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10262,12 +11446,12 @@
         </time>
         <position>
           <point>
-            <x>-1.3399999999</x>
+            <x>30.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10282,12 +11466,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2999999999</x>
+            <x>31.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10302,12 +11486,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2599999999</x>
+            <x>32.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10322,12 +11506,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2199999999</x>
+            <x>32.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10342,12 +11526,12 @@
         </time>
         <position>
           <point>
-            <x>-1.1799999999</x>
+            <x>33.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10362,12 +11546,12 @@
         </time>
         <position>
           <point>
-            <x>-1.1400000000</x>
+            <x>33.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10382,12 +11566,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0999999999</x>
+            <x>34.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10402,12 +11586,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0600000000</x>
+            <x>35.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10422,12 +11606,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0199999999</x>
+            <x>35.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10442,12 +11626,12 @@
         </time>
         <position>
           <point>
-            <x>-0.9799999999</x>
+            <x>36.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10462,12 +11646,12 @@
         </time>
         <position>
           <point>
-            <x>-0.9399999999</x>
+            <x>36.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10482,12 +11666,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8999999999</x>
+            <x>37.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10502,12 +11686,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8599999999</x>
+            <x>38.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10522,12 +11706,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8199999999</x>
+            <x>38.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10542,12 +11726,12 @@
         </time>
         <position>
           <point>
-            <x>-0.7800000000</x>
+            <x>39.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10562,12 +11746,12 @@
         </time>
         <position>
           <point>
-            <x>-0.7399999999</x>
+            <x>39.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10582,12 +11766,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6999999999</x>
+            <x>40.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10602,12 +11786,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6599999999</x>
+            <x>41.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10622,12 +11806,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6199999999</x>
+            <x>41.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10642,12 +11826,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5799999999</x>
+            <x>42.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10662,12 +11846,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5399999999</x>
+            <x>42.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10682,12 +11866,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5</x>
+            <x>43.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10702,12 +11886,12 @@
         </time>
         <position>
           <point>
-            <x>-0.4599999999</x>
+            <x>44.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10722,12 +11906,12 @@
         </time>
         <position>
           <point>
-            <x>-0.4199999999</x>
+            <x>44.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10742,12 +11926,12 @@
         </time>
         <position>
           <point>
-            <x>-0.3799999999</x>
+            <x>45.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10762,12 +11946,12 @@
         </time>
         <position>
           <point>
-            <x>-0.3399999999</x>
+            <x>45.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10782,12 +11966,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2999999999</x>
+            <x>46.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10802,12 +11986,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2599999999</x>
+            <x>47.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10822,12 +12006,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2199999999</x>
+            <x>47.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10842,12 +12026,12 @@
         </time>
         <position>
           <point>
-            <x>-0.1799999999</x>
+            <x>48.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10862,12 +12046,12 @@
         </time>
         <position>
           <point>
-            <x>-0.1400000000</x>
+            <x>48.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10882,12 +12066,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0999999999</x>
+            <x>49.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10902,12 +12086,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0599999999</x>
+            <x>50.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10922,12 +12106,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0199999999</x>
+            <x>50.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10942,12 +12126,12 @@
         </time>
         <position>
           <point>
-            <x>0.0200000000</x>
+            <x>51.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10962,12 +12146,12 @@
         </time>
         <position>
           <point>
-            <x>0.0600000000</x>
+            <x>51.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10982,12 +12166,12 @@
         </time>
         <position>
           <point>
-            <x>0.1000000000</x>
+            <x>52.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11002,12 +12186,12 @@
         </time>
         <position>
           <point>
-            <x>0.1400000000</x>
+            <x>53.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11022,12 +12206,12 @@
         </time>
         <position>
           <point>
-            <x>0.1800000000</x>
+            <x>53.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11042,12 +12226,12 @@
         </time>
         <position>
           <point>
-            <x>0.2199999999</x>
+            <x>54.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11062,12 +12246,12 @@
         </time>
         <position>
           <point>
-            <x>0.2600000000</x>
+            <x>54.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11082,12 +12266,12 @@
         </time>
         <position>
           <point>
-            <x>0.3000000000</x>
+            <x>55.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11102,12 +12286,12 @@
         </time>
         <position>
           <point>
-            <x>0.3400000000</x>
+            <x>56.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11122,12 +12306,12 @@
         </time>
         <position>
           <point>
-            <x>0.3800000000</x>
+            <x>56.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11142,12 +12326,12 @@
         </time>
         <position>
           <point>
-            <x>0.4200000000</x>
+            <x>57.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11162,12 +12346,12 @@
         </time>
         <position>
           <point>
-            <x>0.4600000000</x>
+            <x>57.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11182,12 +12366,12 @@
         </time>
         <position>
           <point>
-            <x>0.5</x>
+            <x>58.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>

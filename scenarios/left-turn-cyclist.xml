@@ -7160,6 +7160,1190 @@
     <predecessor ref="32"/>
     <laneletType>bicycleLane</laneletType>
   </lanelet>
+  <lanelet id="34">
+    <leftBound>
+      <point>
+        <x>-65.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-64.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-63.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-62.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-61.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-60.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-59.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-58.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-57.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-56.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-55.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-54.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-53.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-52.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-51.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-50.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-49.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-48.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-47.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-46.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-45.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-44.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-43.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-42.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-41.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-40.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-39.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-38.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-37.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-36.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-35.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-34.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-33.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-32.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-31.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-30.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-29.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-28.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-27.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-26.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-25.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-24.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-23.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-22.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-21.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-20.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-19.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-18.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-17.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-16.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-15.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-14.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-13.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-12.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-11.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-10.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-9.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-8.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-7.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-6.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>-65.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-64.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-63.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-62.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-61.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-60.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-59.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-58.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-57.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-56.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-55.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-54.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-53.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-52.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-51.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-50.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-49.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-48.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-47.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-46.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-45.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-44.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-43.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-42.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-41.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-40.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-39.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-38.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-37.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-36.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-35.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-34.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-33.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-32.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-31.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-30.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-29.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-28.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-27.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-26.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-25.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-24.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-23.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-22.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-21.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-20.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-19.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-18.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-17.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-16.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-15.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-14.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-13.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-12.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-11.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-10.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-9.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-8.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-7.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-6.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-5.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <successor ref="35"/>
+    <laneletType>bicycleLane</laneletType>
+  </lanelet>
+  <lanelet id="35">
+    <leftBound>
+      <point>
+        <x>-5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-4.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-4.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-3.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-3.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-2.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-2.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-1.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-1.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-0.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>-0.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>0.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>0.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>1.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>1.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>2.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>2.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>3.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>3.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>4.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>4.75</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>-5.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-4.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-4.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-3.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-3.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-2.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-2.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-1.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-1.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-0.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>-0.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>0.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>0.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>1.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>1.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>2.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>2.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>3.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>3.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>4.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>4.75</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>5.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <predecessor ref="34"/>
+    <successor ref="36"/>
+    <laneletType>bicycleLane</laneletType>
+    <laneletType>intersection</laneletType>
+  </lanelet>
+  <lanelet id="36">
+    <leftBound>
+      <point>
+        <x>5.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>6.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>7.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>8.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>9.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>10.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>11.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>12.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>13.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>14.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>15.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>16.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>17.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>18.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>19.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>20.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>21.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>22.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>23.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>24.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>25.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>26.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>27.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>28.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>29.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>30.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>31.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>32.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>33.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>34.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>35.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>36.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>37.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>38.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>39.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>40.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>41.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>42.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>43.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>44.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>45.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>46.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>47.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>48.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>49.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>50.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>51.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>52.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>53.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>54.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>55.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>56.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>57.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>58.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>59.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>60.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>61.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>62.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>63.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>64.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <point>
+        <x>65.25</x>
+        <y>0.1000000000</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </leftBound>
+    <rightBound>
+      <point>
+        <x>5.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>6.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>7.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>8.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>9.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>10.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>11.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>12.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>13.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>14.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>15.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>16.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>17.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>18.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>19.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>20.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>21.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>22.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>23.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>24.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>25.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>26.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>27.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>28.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>29.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>30.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>31.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>32.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>33.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>34.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>35.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>36.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>37.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>38.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>39.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>40.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>41.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>42.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>43.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>44.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>45.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>46.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>47.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>48.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>49.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>50.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>51.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>52.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>53.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>54.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>55.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>56.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>57.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>58.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>59.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>60.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>61.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>62.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>63.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>64.25</x>
+        <y>-0.8</y>
+      </point>
+      <point>
+        <x>65.25</x>
+        <y>-0.8</y>
+      </point>
+      <lineMarking>no_marking</lineMarking>
+    </rightBound>
+    <predecessor ref="35"/>
+    <laneletType>bicycleLane</laneletType>
+  </lanelet>
   <dynamicObstacle id="101">
     <type>car</type>
     <shape>
@@ -8673,7 +9857,7 @@
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-2.0</exact>
         </acceleration>
       </state>
       <state>
@@ -8682,18 +9866,18 @@
         </time>
         <position>
           <point>
-            <x>-4.5</x>
+            <x>-4.5199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-1.2499999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8702,18 +9886,18 @@
         </time>
         <position>
           <point>
-            <x>-4.4600000000</x>
+            <x>-4.5124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.1500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8722,18 +9906,18 @@
         </time>
         <position>
           <point>
-            <x>-4.4199999999</x>
+            <x>-4.4899999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.3000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8742,18 +9926,18 @@
         </time>
         <position>
           <point>
-            <x>-4.3799999999</x>
+            <x>-4.4525000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.4500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8762,18 +9946,18 @@
         </time>
         <position>
           <point>
-            <x>-4.3399999999</x>
+            <x>-4.3999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.6000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8782,18 +9966,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2999999999</x>
+            <x>-4.3324999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.75</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8802,18 +9986,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2599999999</x>
+            <x>-4.25</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>0.8999999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8822,18 +10006,18 @@
         </time>
         <position>
           <point>
-            <x>-4.2199999999</x>
+            <x>-4.1524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.0500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8842,18 +10026,18 @@
         </time>
         <position>
           <point>
-            <x>-4.18</x>
+            <x>-4.0399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.2000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8862,18 +10046,18 @@
         </time>
         <position>
           <point>
-            <x>-4.1400000000</x>
+            <x>-3.9124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.3500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8882,18 +10066,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0999999999</x>
+            <x>-3.7699999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.5</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8902,18 +10086,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0599999999</x>
+            <x>-3.6124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.6499999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8922,18 +10106,18 @@
         </time>
         <position>
           <point>
-            <x>-4.0199999999</x>
+            <x>-3.4399999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.8000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -8942,18 +10126,18 @@
         </time>
         <position>
           <point>
-            <x>-3.9799999999</x>
+            <x>-3.2524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>1.9500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8962,18 +10146,18 @@
         </time>
         <position>
           <point>
-            <x>-3.9399999999</x>
+            <x>-3.0499999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.1000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8982,18 +10166,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8999999999</x>
+            <x>-2.8324999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.25</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9002,18 +10186,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8599999999</x>
+            <x>-2.5999999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.3999999999</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9022,18 +10206,18 @@
         </time>
         <position>
           <point>
-            <x>-3.8200000000</x>
+            <x>-2.3524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.5500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9042,18 +10226,18 @@
         </time>
         <position>
           <point>
-            <x>-3.7799999999</x>
+            <x>-2.0899999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.7000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9062,18 +10246,18 @@
         </time>
         <position>
           <point>
-            <x>-3.7399999999</x>
+            <x>-1.8125</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>2.8500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9082,18 +10266,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6999999999</x>
+            <x>-1.5199999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9102,18 +10286,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6599999999</x>
+            <x>-1.2124999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.1500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9122,18 +10306,18 @@
         </time>
         <position>
           <point>
-            <x>-3.6199999999</x>
+            <x>-0.8900000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.3000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9142,18 +10326,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5799999999</x>
+            <x>-0.5524999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.4500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9162,18 +10346,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5399999999</x>
+            <x>-0.2000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.6000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9182,18 +10366,18 @@
         </time>
         <position>
           <point>
-            <x>-3.5</x>
+            <x>0.1675000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.75</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9202,18 +10386,18 @@
         </time>
         <position>
           <point>
-            <x>-3.4599999999</x>
+            <x>0.5499999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>3.9000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9222,18 +10406,18 @@
         </time>
         <position>
           <point>
-            <x>-3.4199999999</x>
+            <x>0.9475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.0500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9242,18 +10426,18 @@
         </time>
         <position>
           <point>
-            <x>-3.3799999999</x>
+            <x>1.3599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.2000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9262,18 +10446,18 @@
         </time>
         <position>
           <point>
-            <x>-3.3399999999</x>
+            <x>1.7875000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.3500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9282,18 +10466,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2999999999</x>
+            <x>2.2300000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.5</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9302,18 +10486,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2599999999</x>
+            <x>2.6875</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.6500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9322,18 +10506,18 @@
         </time>
         <position>
           <point>
-            <x>-3.2199999999</x>
+            <x>3.1599999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.8000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9342,18 +10526,18 @@
         </time>
         <position>
           <point>
-            <x>-3.1799999999</x>
+            <x>3.6475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>4.9500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9362,18 +10546,18 @@
         </time>
         <position>
           <point>
-            <x>-3.1400000000</x>
+            <x>4.1500000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.1000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9382,18 +10566,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0999999999</x>
+            <x>4.6675000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.25</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9402,18 +10586,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0599999999</x>
+            <x>5.2000000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.4000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9422,18 +10606,18 @@
         </time>
         <position>
           <point>
-            <x>-3.0199999999</x>
+            <x>5.7475000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.5500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9442,18 +10626,18 @@
         </time>
         <position>
           <point>
-            <x>-2.9799999999</x>
+            <x>6.3100000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.7000000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9462,18 +10646,18 @@
         </time>
         <position>
           <point>
-            <x>-2.9399999999</x>
+            <x>6.8875000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>5.8500000000</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9482,18 +10666,18 @@
         </time>
         <position>
           <point>
-            <x>-2.8999999999</x>
+            <x>7.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>0.7499999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9502,12 +10686,12 @@
         </time>
         <position>
           <point>
-            <x>-2.8599999999</x>
+            <x>8.0799999999</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9522,12 +10706,12 @@
         </time>
         <position>
           <point>
-            <x>-2.8199999999</x>
+            <x>8.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9542,12 +10726,12 @@
         </time>
         <position>
           <point>
-            <x>-2.7799999999</x>
+            <x>9.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9562,12 +10746,12 @@
         </time>
         <position>
           <point>
-            <x>-2.7399999999</x>
+            <x>9.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9582,12 +10766,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6999999999</x>
+            <x>10.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9602,12 +10786,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6599999999</x>
+            <x>11.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9622,12 +10806,12 @@
         </time>
         <position>
           <point>
-            <x>-2.6199999999</x>
+            <x>11.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9642,12 +10826,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5799999999</x>
+            <x>12.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9662,12 +10846,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5399999999</x>
+            <x>12.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9682,12 +10866,12 @@
         </time>
         <position>
           <point>
-            <x>-2.5</x>
+            <x>13.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9702,12 +10886,12 @@
         </time>
         <position>
           <point>
-            <x>-2.4599999999</x>
+            <x>14.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9722,12 +10906,12 @@
         </time>
         <position>
           <point>
-            <x>-2.4199999999</x>
+            <x>14.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9742,12 +10926,12 @@
         </time>
         <position>
           <point>
-            <x>-2.3799999999</x>
+            <x>15.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9762,12 +10946,12 @@
         </time>
         <position>
           <point>
-            <x>-2.3399999999</x>
+            <x>15.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9782,12 +10966,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2999999999</x>
+            <x>16.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9802,12 +10986,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2599999999</x>
+            <x>17.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9822,12 +11006,12 @@
         </time>
         <position>
           <point>
-            <x>-2.2199999999</x>
+            <x>17.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9842,12 +11026,12 @@
         </time>
         <position>
           <point>
-            <x>-2.1799999999</x>
+            <x>18.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9862,12 +11046,12 @@
         </time>
         <position>
           <point>
-            <x>-2.1399999999</x>
+            <x>18.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9882,12 +11066,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0999999999</x>
+            <x>19.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9902,12 +11086,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0599999999</x>
+            <x>20.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9922,12 +11106,12 @@
         </time>
         <position>
           <point>
-            <x>-2.0199999999</x>
+            <x>20.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9942,12 +11126,12 @@
         </time>
         <position>
           <point>
-            <x>-1.9799999999</x>
+            <x>21.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9962,12 +11146,12 @@
         </time>
         <position>
           <point>
-            <x>-1.9399999999</x>
+            <x>21.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -9982,12 +11166,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8999999999</x>
+            <x>22.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10002,12 +11186,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8599999999</x>
+            <x>23.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10022,12 +11206,12 @@
         </time>
         <position>
           <point>
-            <x>-1.8199999999</x>
+            <x>23.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10042,12 +11226,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7799999999</x>
+            <x>24.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10062,12 +11246,12 @@
         </time>
         <position>
           <point>
-            <x>-1.7399999999</x>
+            <x>24.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10082,12 +11266,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6999999999</x>
+            <x>25.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10102,12 +11286,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6599999999</x>
+            <x>26.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10122,12 +11306,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6199999999</x>
+            <x>26.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10142,12 +11326,12 @@
         </time>
         <position>
           <point>
-            <x>-1.5799999999</x>
+            <x>27.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10162,12 +11346,12 @@
         </time>
         <position>
           <point>
-            <x>-1.5399999999</x>
+            <x>27.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10182,12 +11366,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4999999999</x>
+            <x>28.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10202,12 +11386,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4599999999</x>
+            <x>29.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10222,12 +11406,12 @@
         </time>
         <position>
           <point>
-            <x>-1.4199999999</x>
+            <x>29.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10242,12 +11426,12 @@
         </time>
         <position>
           <point>
-            <x>-1.3799999999</x>
+            <x>30.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10262,12 +11446,12 @@
         </time>
         <position>
           <point>
-            <x>-1.3399999999</x>
+            <x>30.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10282,12 +11466,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2999999999</x>
+            <x>31.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10302,12 +11486,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2599999999</x>
+            <x>32.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10322,12 +11506,12 @@
         </time>
         <position>
           <point>
-            <x>-1.2199999999</x>
+            <x>32.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10342,12 +11526,12 @@
         </time>
         <position>
           <point>
-            <x>-1.1799999999</x>
+            <x>33.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10362,12 +11546,12 @@
         </time>
         <position>
           <point>
-            <x>-1.1400000000</x>
+            <x>33.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10382,12 +11566,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0999999999</x>
+            <x>34.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10402,12 +11586,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0600000000</x>
+            <x>35.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10422,12 +11606,12 @@
         </time>
         <position>
           <point>
-            <x>-1.0199999999</x>
+            <x>35.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10442,12 +11626,12 @@
         </time>
         <position>
           <point>
-            <x>-0.9799999999</x>
+            <x>36.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10462,12 +11646,12 @@
         </time>
         <position>
           <point>
-            <x>-0.9399999999</x>
+            <x>36.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10482,12 +11666,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8999999999</x>
+            <x>37.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10502,12 +11686,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8599999999</x>
+            <x>38.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10522,12 +11706,12 @@
         </time>
         <position>
           <point>
-            <x>-0.8199999999</x>
+            <x>38.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10542,12 +11726,12 @@
         </time>
         <position>
           <point>
-            <x>-0.7800000000</x>
+            <x>39.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10562,12 +11746,12 @@
         </time>
         <position>
           <point>
-            <x>-0.7399999999</x>
+            <x>39.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10582,12 +11766,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6999999999</x>
+            <x>40.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10602,12 +11786,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6599999999</x>
+            <x>41.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10622,12 +11806,12 @@
         </time>
         <position>
           <point>
-            <x>-0.6199999999</x>
+            <x>41.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10642,12 +11826,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5799999999</x>
+            <x>42.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10662,12 +11846,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5399999999</x>
+            <x>42.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10682,12 +11866,12 @@
         </time>
         <position>
           <point>
-            <x>-0.5</x>
+            <x>43.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10702,12 +11886,12 @@
         </time>
         <position>
           <point>
-            <x>-0.4599999999</x>
+            <x>44.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10722,12 +11906,12 @@
         </time>
         <position>
           <point>
-            <x>-0.4199999999</x>
+            <x>44.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10742,12 +11926,12 @@
         </time>
         <position>
           <point>
-            <x>-0.3799999999</x>
+            <x>45.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10762,12 +11946,12 @@
         </time>
         <position>
           <point>
-            <x>-0.3399999999</x>
+            <x>45.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10782,12 +11966,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2999999999</x>
+            <x>46.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10802,12 +11986,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2599999999</x>
+            <x>47.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10822,12 +12006,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2199999999</x>
+            <x>47.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10842,12 +12026,12 @@
         </time>
         <position>
           <point>
-            <x>-0.1799999999</x>
+            <x>48.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10862,12 +12046,12 @@
         </time>
         <position>
           <point>
-            <x>-0.1400000000</x>
+            <x>48.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10882,12 +12066,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0999999999</x>
+            <x>49.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10902,12 +12086,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0599999999</x>
+            <x>50.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10922,12 +12106,12 @@
         </time>
         <position>
           <point>
-            <x>-0.0199999999</x>
+            <x>50.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10942,12 +12126,12 @@
         </time>
         <position>
           <point>
-            <x>0.0200000000</x>
+            <x>51.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10962,12 +12146,12 @@
         </time>
         <position>
           <point>
-            <x>0.0600000000</x>
+            <x>51.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -10982,12 +12166,12 @@
         </time>
         <position>
           <point>
-            <x>0.1000000000</x>
+            <x>52.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11002,12 +12186,12 @@
         </time>
         <position>
           <point>
-            <x>0.1400000000</x>
+            <x>53.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11022,12 +12206,12 @@
         </time>
         <position>
           <point>
-            <x>0.1800000000</x>
+            <x>53.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11042,12 +12226,12 @@
         </time>
         <position>
           <point>
-            <x>0.2199999999</x>
+            <x>54.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11062,12 +12246,12 @@
         </time>
         <position>
           <point>
-            <x>0.2600000000</x>
+            <x>54.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11082,12 +12266,12 @@
         </time>
         <position>
           <point>
-            <x>0.3000000000</x>
+            <x>55.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11102,12 +12286,12 @@
         </time>
         <position>
           <point>
-            <x>0.3400000000</x>
+            <x>56.0800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11122,12 +12306,12 @@
         </time>
         <position>
           <point>
-            <x>0.3800000000</x>
+            <x>56.6800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11142,12 +12326,12 @@
         </time>
         <position>
           <point>
-            <x>0.4200000000</x>
+            <x>57.2800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11162,12 +12346,12 @@
         </time>
         <position>
           <point>
-            <x>0.4600000000</x>
+            <x>57.8800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11182,12 +12366,12 @@
         </time>
         <position>
           <point>
-            <x>0.5</x>
+            <x>58.4800000000</x>
             <y>-1.75</y>
           </point>
         </position>
         <velocity>
-          <exact>0.4</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11213,15 +12397,15 @@
       </time>
       <position>
         <point>
-          <x>-45.7024758544</x>
-          <y>-0.3999999999</y>
+          <x>-33.2510001000</x>
+          <y>-0.35</y>
         </point>
       </position>
       <orientation>
         <exact>0.0</exact>
       </orientation>
       <velocity>
-        <exact>7.0</exact>
+        <exact>5.0</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -11240,12 +12424,12 @@
         </time>
         <position>
           <point>
-            <x>-45.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-32.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11260,12 +12444,12 @@
         </time>
         <position>
           <point>
-            <x>-44.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-32.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11280,12 +12464,12 @@
         </time>
         <position>
           <point>
-            <x>-43.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-31.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11300,12 +12484,12 @@
         </time>
         <position>
           <point>
-            <x>-42.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-31.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11320,12 +12504,12 @@
         </time>
         <position>
           <point>
-            <x>-42.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-30.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11340,12 +12524,12 @@
         </time>
         <position>
           <point>
-            <x>-41.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-30.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11360,12 +12544,12 @@
         </time>
         <position>
           <point>
-            <x>-40.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-29.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11380,12 +12564,12 @@
         </time>
         <position>
           <point>
-            <x>-40.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-29.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11400,12 +12584,12 @@
         </time>
         <position>
           <point>
-            <x>-39.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-28.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11420,12 +12604,12 @@
         </time>
         <position>
           <point>
-            <x>-38.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-28.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11440,12 +12624,12 @@
         </time>
         <position>
           <point>
-            <x>-38.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-27.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11460,12 +12644,12 @@
         </time>
         <position>
           <point>
-            <x>-37.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-27.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11480,12 +12664,12 @@
         </time>
         <position>
           <point>
-            <x>-36.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-26.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11500,12 +12684,12 @@
         </time>
         <position>
           <point>
-            <x>-35.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-26.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11520,12 +12704,12 @@
         </time>
         <position>
           <point>
-            <x>-35.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-25.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11540,12 +12724,12 @@
         </time>
         <position>
           <point>
-            <x>-34.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-25.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11560,12 +12744,12 @@
         </time>
         <position>
           <point>
-            <x>-33.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-24.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11580,12 +12764,12 @@
         </time>
         <position>
           <point>
-            <x>-33.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-24.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11600,12 +12784,12 @@
         </time>
         <position>
           <point>
-            <x>-32.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-23.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11620,12 +12804,12 @@
         </time>
         <position>
           <point>
-            <x>-31.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-23.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11640,12 +12824,12 @@
         </time>
         <position>
           <point>
-            <x>-31.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-22.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11660,12 +12844,12 @@
         </time>
         <position>
           <point>
-            <x>-30.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-22.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11680,12 +12864,12 @@
         </time>
         <position>
           <point>
-            <x>-29.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-21.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11700,12 +12884,12 @@
         </time>
         <position>
           <point>
-            <x>-28.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-21.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11720,12 +12904,12 @@
         </time>
         <position>
           <point>
-            <x>-28.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-20.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11740,12 +12924,12 @@
         </time>
         <position>
           <point>
-            <x>-27.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-20.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11760,12 +12944,12 @@
         </time>
         <position>
           <point>
-            <x>-26.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-19.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11780,12 +12964,12 @@
         </time>
         <position>
           <point>
-            <x>-26.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-19.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11800,12 +12984,12 @@
         </time>
         <position>
           <point>
-            <x>-25.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-18.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11820,12 +13004,12 @@
         </time>
         <position>
           <point>
-            <x>-24.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-18.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11840,12 +13024,12 @@
         </time>
         <position>
           <point>
-            <x>-24.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-17.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11860,12 +13044,12 @@
         </time>
         <position>
           <point>
-            <x>-23.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-17.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11880,12 +13064,12 @@
         </time>
         <position>
           <point>
-            <x>-22.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-16.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11900,12 +13084,12 @@
         </time>
         <position>
           <point>
-            <x>-21.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-16.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11920,12 +13104,12 @@
         </time>
         <position>
           <point>
-            <x>-21.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-15.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11940,12 +13124,12 @@
         </time>
         <position>
           <point>
-            <x>-20.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-15.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11960,12 +13144,12 @@
         </time>
         <position>
           <point>
-            <x>-19.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-14.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -11980,12 +13164,12 @@
         </time>
         <position>
           <point>
-            <x>-19.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-14.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12000,12 +13184,12 @@
         </time>
         <position>
           <point>
-            <x>-18.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-13.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12020,12 +13204,12 @@
         </time>
         <position>
           <point>
-            <x>-17.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-13.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12040,12 +13224,12 @@
         </time>
         <position>
           <point>
-            <x>-17.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-12.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12060,12 +13244,12 @@
         </time>
         <position>
           <point>
-            <x>-16.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-12.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12080,12 +13264,12 @@
         </time>
         <position>
           <point>
-            <x>-15.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-11.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12100,12 +13284,12 @@
         </time>
         <position>
           <point>
-            <x>-14.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-11.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12120,12 +13304,12 @@
         </time>
         <position>
           <point>
-            <x>-14.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-10.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12140,12 +13324,12 @@
         </time>
         <position>
           <point>
-            <x>-13.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-10.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12160,12 +13344,12 @@
         </time>
         <position>
           <point>
-            <x>-12.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-9.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12180,12 +13364,12 @@
         </time>
         <position>
           <point>
-            <x>-12.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-9.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12200,12 +13384,12 @@
         </time>
         <position>
           <point>
-            <x>-11.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-8.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12220,12 +13404,12 @@
         </time>
         <position>
           <point>
-            <x>-10.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-8.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12240,12 +13424,12 @@
         </time>
         <position>
           <point>
-            <x>-10.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-7.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12260,12 +13444,12 @@
         </time>
         <position>
           <point>
-            <x>-9.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-7.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12280,12 +13464,12 @@
         </time>
         <position>
           <point>
-            <x>-8.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-6.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12300,12 +13484,12 @@
         </time>
         <position>
           <point>
-            <x>-7.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-6.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12320,12 +13504,12 @@
         </time>
         <position>
           <point>
-            <x>-7.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-5.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12340,12 +13524,12 @@
         </time>
         <position>
           <point>
-            <x>-6.5024758544</x>
-            <y>-0.3999999999</y>
+            <x>-5.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12360,12 +13544,12 @@
         </time>
         <position>
           <point>
-            <x>-5.8024758544</x>
-            <y>-0.3999999999</y>
+            <x>-4.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12380,12 +13564,12 @@
         </time>
         <position>
           <point>
-            <x>-5.1024758544</x>
-            <y>-0.3999999999</y>
+            <x>-4.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12400,12 +13584,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4024758544</x>
-            <y>-0.3999999999</y>
+            <x>-3.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12420,12 +13604,12 @@
         </time>
         <position>
           <point>
-            <x>-3.7024758544</x>
-            <y>-0.3999999999</y>
+            <x>-3.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12440,12 +13624,12 @@
         </time>
         <position>
           <point>
-            <x>-3.0024758544</x>
-            <y>-0.3999999999</y>
+            <x>-2.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12460,12 +13644,12 @@
         </time>
         <position>
           <point>
-            <x>-2.3024758544</x>
-            <y>-0.3999999999</y>
+            <x>-2.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12480,12 +13664,12 @@
         </time>
         <position>
           <point>
-            <x>-1.6024758544</x>
-            <y>-0.3999999999</y>
+            <x>-1.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12500,12 +13684,12 @@
         </time>
         <position>
           <point>
-            <x>-0.9024758544</x>
-            <y>-0.3999999999</y>
+            <x>-1.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12520,12 +13704,12 @@
         </time>
         <position>
           <point>
-            <x>-0.2024758544</x>
-            <y>-0.3999999999</y>
+            <x>-0.7510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12540,12 +13724,12 @@
         </time>
         <position>
           <point>
-            <x>0.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>-0.2510001000</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12560,12 +13744,12 @@
         </time>
         <position>
           <point>
-            <x>1.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>0.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12580,12 +13764,12 @@
         </time>
         <position>
           <point>
-            <x>1.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>0.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12600,12 +13784,12 @@
         </time>
         <position>
           <point>
-            <x>2.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>1.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12620,12 +13804,12 @@
         </time>
         <position>
           <point>
-            <x>3.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>1.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12640,12 +13824,12 @@
         </time>
         <position>
           <point>
-            <x>3.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>2.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12660,12 +13844,12 @@
         </time>
         <position>
           <point>
-            <x>4.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>2.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12680,12 +13864,12 @@
         </time>
         <position>
           <point>
-            <x>5.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>3.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12700,12 +13884,12 @@
         </time>
         <position>
           <point>
-            <x>6.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>3.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12720,12 +13904,12 @@
         </time>
         <position>
           <point>
-            <x>6.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>4.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12740,12 +13924,12 @@
         </time>
         <position>
           <point>
-            <x>7.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>4.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12760,12 +13944,12 @@
         </time>
         <position>
           <point>
-            <x>8.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>5.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12780,12 +13964,12 @@
         </time>
         <position>
           <point>
-            <x>8.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>5.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12800,12 +13984,12 @@
         </time>
         <position>
           <point>
-            <x>9.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>6.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12820,12 +14004,12 @@
         </time>
         <position>
           <point>
-            <x>10.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>6.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12840,12 +14024,12 @@
         </time>
         <position>
           <point>
-            <x>10.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>7.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12860,12 +14044,12 @@
         </time>
         <position>
           <point>
-            <x>11.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>7.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12880,12 +14064,12 @@
         </time>
         <position>
           <point>
-            <x>12.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>8.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12900,12 +14084,12 @@
         </time>
         <position>
           <point>
-            <x>13.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>8.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12920,12 +14104,12 @@
         </time>
         <position>
           <point>
-            <x>13.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>9.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12940,12 +14124,12 @@
         </time>
         <position>
           <point>
-            <x>14.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>9.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12960,12 +14144,12 @@
         </time>
         <position>
           <point>
-            <x>15.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>10.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -12980,12 +14164,12 @@
         </time>
         <position>
           <point>
-            <x>15.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>10.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13000,12 +14184,12 @@
         </time>
         <position>
           <point>
-            <x>16.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>11.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13020,12 +14204,12 @@
         </time>
         <position>
           <point>
-            <x>17.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>11.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13040,12 +14224,12 @@
         </time>
         <position>
           <point>
-            <x>17.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>12.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13060,12 +14244,12 @@
         </time>
         <position>
           <point>
-            <x>18.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>12.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13080,12 +14264,12 @@
         </time>
         <position>
           <point>
-            <x>19.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>13.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13100,12 +14284,12 @@
         </time>
         <position>
           <point>
-            <x>20.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>13.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13120,12 +14304,12 @@
         </time>
         <position>
           <point>
-            <x>20.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>14.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13140,12 +14324,12 @@
         </time>
         <position>
           <point>
-            <x>21.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>14.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13160,12 +14344,12 @@
         </time>
         <position>
           <point>
-            <x>22.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>15.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13180,12 +14364,12 @@
         </time>
         <position>
           <point>
-            <x>22.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>15.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13200,12 +14384,12 @@
         </time>
         <position>
           <point>
-            <x>23.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>16.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13220,12 +14404,12 @@
         </time>
         <position>
           <point>
-            <x>24.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>16.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13240,12 +14424,12 @@
         </time>
         <position>
           <point>
-            <x>24.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>17.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13260,12 +14444,12 @@
         </time>
         <position>
           <point>
-            <x>25.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>17.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13280,12 +14464,12 @@
         </time>
         <position>
           <point>
-            <x>26.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>18.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13300,12 +14484,12 @@
         </time>
         <position>
           <point>
-            <x>27.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>18.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13320,12 +14504,12 @@
         </time>
         <position>
           <point>
-            <x>27.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>19.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13340,12 +14524,12 @@
         </time>
         <position>
           <point>
-            <x>28.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>19.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13360,12 +14544,12 @@
         </time>
         <position>
           <point>
-            <x>29.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>20.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13380,12 +14564,12 @@
         </time>
         <position>
           <point>
-            <x>29.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>20.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13400,12 +14584,12 @@
         </time>
         <position>
           <point>
-            <x>30.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>21.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13420,12 +14604,12 @@
         </time>
         <position>
           <point>
-            <x>31.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>21.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13440,12 +14624,12 @@
         </time>
         <position>
           <point>
-            <x>31.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>22.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13460,12 +14644,12 @@
         </time>
         <position>
           <point>
-            <x>32.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>22.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13480,12 +14664,12 @@
         </time>
         <position>
           <point>
-            <x>33.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>23.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13500,12 +14684,12 @@
         </time>
         <position>
           <point>
-            <x>34.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>23.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13520,12 +14704,12 @@
         </time>
         <position>
           <point>
-            <x>34.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>24.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13540,12 +14724,12 @@
         </time>
         <position>
           <point>
-            <x>35.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>24.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13560,12 +14744,12 @@
         </time>
         <position>
           <point>
-            <x>36.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>25.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13580,12 +14764,12 @@
         </time>
         <position>
           <point>
-            <x>36.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>25.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13600,12 +14784,12 @@
         </time>
         <position>
           <point>
-            <x>37.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>26.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13620,12 +14804,12 @@
         </time>
         <position>
           <point>
-            <x>38.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>26.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13640,12 +14824,12 @@
         </time>
         <position>
           <point>
-            <x>38.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>27.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13660,12 +14844,12 @@
         </time>
         <position>
           <point>
-            <x>39.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>27.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13680,12 +14864,12 @@
         </time>
         <position>
           <point>
-            <x>40.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>28.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13700,12 +14884,12 @@
         </time>
         <position>
           <point>
-            <x>41.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>28.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13720,12 +14904,12 @@
         </time>
         <position>
           <point>
-            <x>41.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>29.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13740,12 +14924,12 @@
         </time>
         <position>
           <point>
-            <x>42.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>29.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13760,12 +14944,12 @@
         </time>
         <position>
           <point>
-            <x>43.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>30.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13780,12 +14964,12 @@
         </time>
         <position>
           <point>
-            <x>43.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>30.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13800,12 +14984,12 @@
         </time>
         <position>
           <point>
-            <x>44.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>31.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13820,12 +15004,12 @@
         </time>
         <position>
           <point>
-            <x>45.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>31.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13840,12 +15024,12 @@
         </time>
         <position>
           <point>
-            <x>45.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>32.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13860,12 +15044,12 @@
         </time>
         <position>
           <point>
-            <x>46.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>32.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13880,12 +15064,12 @@
         </time>
         <position>
           <point>
-            <x>47.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>33.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13900,12 +15084,12 @@
         </time>
         <position>
           <point>
-            <x>48.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>33.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13920,12 +15104,12 @@
         </time>
         <position>
           <point>
-            <x>48.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>34.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13940,12 +15124,12 @@
         </time>
         <position>
           <point>
-            <x>49.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>34.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13960,12 +15144,12 @@
         </time>
         <position>
           <point>
-            <x>50.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>35.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -13980,12 +15164,12 @@
         </time>
         <position>
           <point>
-            <x>50.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>35.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14000,12 +15184,12 @@
         </time>
         <position>
           <point>
-            <x>51.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>36.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14020,12 +15204,12 @@
         </time>
         <position>
           <point>
-            <x>52.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>36.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14040,12 +15224,12 @@
         </time>
         <position>
           <point>
-            <x>52.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>37.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14060,12 +15244,12 @@
         </time>
         <position>
           <point>
-            <x>53.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>37.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14080,12 +15264,12 @@
         </time>
         <position>
           <point>
-            <x>54.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>38.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14100,12 +15284,12 @@
         </time>
         <position>
           <point>
-            <x>55.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>38.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14120,12 +15304,12 @@
         </time>
         <position>
           <point>
-            <x>55.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>39.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14140,12 +15324,12 @@
         </time>
         <position>
           <point>
-            <x>56.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>39.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14160,12 +15344,12 @@
         </time>
         <position>
           <point>
-            <x>57.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>40.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14180,12 +15364,12 @@
         </time>
         <position>
           <point>
-            <x>57.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>40.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14200,12 +15384,12 @@
         </time>
         <position>
           <point>
-            <x>58.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>41.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14220,12 +15404,12 @@
         </time>
         <position>
           <point>
-            <x>59.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>41.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14240,12 +15424,12 @@
         </time>
         <position>
           <point>
-            <x>59.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>42.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14260,12 +15444,12 @@
         </time>
         <position>
           <point>
-            <x>60.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>42.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14280,12 +15464,12 @@
         </time>
         <position>
           <point>
-            <x>61.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>43.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14300,12 +15484,12 @@
         </time>
         <position>
           <point>
-            <x>62.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>43.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14320,12 +15504,12 @@
         </time>
         <position>
           <point>
-            <x>62.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>44.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14340,12 +15524,12 @@
         </time>
         <position>
           <point>
-            <x>63.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>44.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14360,12 +15544,12 @@
         </time>
         <position>
           <point>
-            <x>64.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>45.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14380,12 +15564,12 @@
         </time>
         <position>
           <point>
-            <x>64.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>45.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14400,12 +15584,12 @@
         </time>
         <position>
           <point>
-            <x>65.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>46.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14420,12 +15604,12 @@
         </time>
         <position>
           <point>
-            <x>66.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>46.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14440,12 +15624,12 @@
         </time>
         <position>
           <point>
-            <x>66.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>47.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14460,12 +15644,12 @@
         </time>
         <position>
           <point>
-            <x>67.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>47.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14480,12 +15664,12 @@
         </time>
         <position>
           <point>
-            <x>68.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>48.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14500,12 +15684,12 @@
         </time>
         <position>
           <point>
-            <x>69.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>48.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14520,12 +15704,12 @@
         </time>
         <position>
           <point>
-            <x>69.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>49.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14540,12 +15724,12 @@
         </time>
         <position>
           <point>
-            <x>70.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>49.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14560,12 +15744,12 @@
         </time>
         <position>
           <point>
-            <x>71.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>50.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14580,12 +15764,12 @@
         </time>
         <position>
           <point>
-            <x>71.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>50.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14600,12 +15784,12 @@
         </time>
         <position>
           <point>
-            <x>72.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>51.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14620,12 +15804,12 @@
         </time>
         <position>
           <point>
-            <x>73.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>51.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14640,12 +15824,12 @@
         </time>
         <position>
           <point>
-            <x>73.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>52.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14660,12 +15844,12 @@
         </time>
         <position>
           <point>
-            <x>74.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>52.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14680,12 +15864,12 @@
         </time>
         <position>
           <point>
-            <x>75.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>53.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14700,12 +15884,12 @@
         </time>
         <position>
           <point>
-            <x>76.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>53.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14720,12 +15904,12 @@
         </time>
         <position>
           <point>
-            <x>76.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>54.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14740,12 +15924,12 @@
         </time>
         <position>
           <point>
-            <x>77.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>54.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14760,12 +15944,12 @@
         </time>
         <position>
           <point>
-            <x>78.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>55.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14780,12 +15964,12 @@
         </time>
         <position>
           <point>
-            <x>78.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>55.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14800,12 +15984,12 @@
         </time>
         <position>
           <point>
-            <x>79.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>56.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14820,12 +16004,12 @@
         </time>
         <position>
           <point>
-            <x>80.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>56.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14840,12 +16024,12 @@
         </time>
         <position>
           <point>
-            <x>80.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>57.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14860,12 +16044,12 @@
         </time>
         <position>
           <point>
-            <x>81.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>57.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14880,12 +16064,12 @@
         </time>
         <position>
           <point>
-            <x>82.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>58.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14900,12 +16084,12 @@
         </time>
         <position>
           <point>
-            <x>83.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>58.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14920,12 +16104,12 @@
         </time>
         <position>
           <point>
-            <x>83.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>59.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14940,12 +16124,12 @@
         </time>
         <position>
           <point>
-            <x>84.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>59.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14960,12 +16144,12 @@
         </time>
         <position>
           <point>
-            <x>85.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>60.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -14980,12 +16164,12 @@
         </time>
         <position>
           <point>
-            <x>85.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>60.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15000,12 +16184,12 @@
         </time>
         <position>
           <point>
-            <x>86.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>61.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15020,12 +16204,12 @@
         </time>
         <position>
           <point>
-            <x>87.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>61.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15040,12 +16224,12 @@
         </time>
         <position>
           <point>
-            <x>87.9975241455</x>
-            <y>-0.3999999999</y>
+            <x>62.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15060,12 +16244,12 @@
         </time>
         <position>
           <point>
-            <x>88.6975241455</x>
-            <y>-0.3999999999</y>
+            <x>62.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15080,12 +16264,12 @@
         </time>
         <position>
           <point>
-            <x>89.3975241455</x>
-            <y>-0.3999999999</y>
+            <x>63.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15100,12 +16284,12 @@
         </time>
         <position>
           <point>
-            <x>90.0975241455</x>
-            <y>-0.3999999999</y>
+            <x>63.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15120,12 +16304,12 @@
         </time>
         <position>
           <point>
-            <x>90.7975241455</x>
-            <y>-0.3999999999</y>
+            <x>64.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15140,12 +16324,12 @@
         </time>
         <position>
           <point>
-            <x>91.4975241455</x>
-            <y>-0.3999999999</y>
+            <x>64.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15160,12 +16344,12 @@
         </time>
         <position>
           <point>
-            <x>92.1975241455</x>
-            <y>-0.3999999999</y>
+            <x>65.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15180,12 +16364,12 @@
         </time>
         <position>
           <point>
-            <x>92.8975241455</x>
-            <y>-0.3999999999</y>
+            <x>65.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15200,12 +16384,12 @@
         </time>
         <position>
           <point>
-            <x>93.5975241455</x>
-            <y>-0.3999999999</y>
+            <x>66.2489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>
@@ -15220,12 +16404,12 @@
         </time>
         <position>
           <point>
-            <x>94.2975241455</x>
-            <y>-0.3999999999</y>
+            <x>66.7489998999</x>
+            <y>-0.35</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>0.0</exact>

@@ -7176,7 +7176,7 @@
       <position>
         <point>
           <x>-1.7499999999</x>
-          <y>12.0</y>
+          <y>11.6499999999</y>
         </point>
       </position>
       <orientation>
@@ -7203,7 +7203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.9500000000</y>
+            <y>11.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -7223,7 +7223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.8999999999</y>
+            <y>11.5499999999</y>
           </point>
         </position>
         <velocity>
@@ -7243,7 +7243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.8500000000</y>
+            <y>11.5</y>
           </point>
         </position>
         <velocity>
@@ -7263,7 +7263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.7999999999</y>
+            <y>11.4499999999</y>
           </point>
         </position>
         <velocity>
@@ -7283,7 +7283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.75</y>
+            <y>11.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7303,7 +7303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.7000000000</y>
+            <y>11.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7323,7 +7323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6499999999</y>
+            <y>11.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7343,7 +7343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6000000000</y>
+            <y>11.25</y>
           </point>
         </position>
         <velocity>
@@ -7363,7 +7363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5499999999</y>
+            <y>11.1999999999</y>
           </point>
         </position>
         <velocity>
@@ -7383,7 +7383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5</y>
+            <y>11.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7403,7 +7403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.4500000000</y>
+            <y>11.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -7423,7 +7423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3999999999</y>
+            <y>11.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7443,7 +7443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3500000000</y>
+            <y>11.0</y>
           </point>
         </position>
         <velocity>
@@ -7463,7 +7463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2999999999</y>
+            <y>10.9499999999</y>
           </point>
         </position>
         <velocity>
@@ -7483,7 +7483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.25</y>
+            <y>10.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -7503,7 +7503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2000000000</y>
+            <y>10.8500000000</y>
           </point>
         </position>
         <velocity>
@@ -7523,7 +7523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1499999999</y>
+            <y>10.7999999999</y>
           </point>
         </position>
         <velocity>
@@ -7543,7 +7543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1000000000</y>
+            <y>10.75</y>
           </point>
         </position>
         <velocity>
@@ -7563,7 +7563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0499999999</y>
+            <y>10.6999999999</y>
           </point>
         </position>
         <velocity>
@@ -7583,7 +7583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0</y>
+            <y>10.6499999999</y>
           </point>
         </position>
         <velocity>
@@ -7603,7 +7603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.9500000000</y>
+            <y>10.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -7623,7 +7623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8999999999</y>
+            <y>10.5499999999</y>
           </point>
         </position>
         <velocity>
@@ -7643,7 +7643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8500000000</y>
+            <y>10.5</y>
           </point>
         </position>
         <velocity>
@@ -7663,7 +7663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.7999999999</y>
+            <y>10.4499999999</y>
           </point>
         </position>
         <velocity>
@@ -7683,7 +7683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.75</y>
+            <y>10.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7703,7 +7703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.7000000000</y>
+            <y>10.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7723,7 +7723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6499999999</y>
+            <y>10.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7743,7 +7743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6000000000</y>
+            <y>10.25</y>
           </point>
         </position>
         <velocity>
@@ -7763,7 +7763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5499999999</y>
+            <y>10.1999999999</y>
           </point>
         </position>
         <velocity>
@@ -7783,7 +7783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5</y>
+            <y>10.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7803,7 +7803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.4500000000</y>
+            <y>10.0999999999</y>
           </point>
         </position>
         <velocity>
@@ -7823,7 +7823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3999999999</y>
+            <y>10.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7843,7 +7843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3500000000</y>
+            <y>10.0</y>
           </point>
         </position>
         <velocity>
@@ -7863,7 +7863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.2999999999</y>
+            <y>9.9499999999</y>
           </point>
         </position>
         <velocity>
@@ -7873,7 +7873,7 @@
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-2.5</exact>
         </acceleration>
       </state>
       <state>
@@ -7883,17 +7883,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.25</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>-2.5</exact>
         </acceleration>
       </state>
       <state>
@@ -7903,11 +7903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1999999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7923,11 +7923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1499999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7943,11 +7943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7963,11 +7963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0499999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -7983,11 +7983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8003,11 +8003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8023,11 +8023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8999999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8043,11 +8043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8063,11 +8063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.7999999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8083,11 +8083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.75</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8103,11 +8103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.7000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8123,11 +8123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6499999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8143,11 +8143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8163,11 +8163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.5499999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8183,11 +8183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.5</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8203,11 +8203,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.4500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8223,11 +8223,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.3999999999</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8243,11 +8243,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.3500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8263,11 +8263,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.3000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8283,11 +8283,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.25</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8303,11 +8303,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.2000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8323,11 +8323,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.1500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8343,11 +8343,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.1000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8363,11 +8363,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.0500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8383,11 +8383,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.0</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8403,11 +8403,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.9500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8423,11 +8423,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.9000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8443,11 +8443,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8463,11 +8463,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8483,11 +8483,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.75</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8503,11 +8503,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.7000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8523,11 +8523,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.6500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8543,11 +8543,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.6000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8563,11 +8563,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.5500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8583,11 +8583,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.5000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8603,11 +8603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8623,11 +8623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8643,11 +8643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.3500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8663,11 +8663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.3000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8683,11 +8683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.2500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8703,11 +8703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.2000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8723,11 +8723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.1500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8743,11 +8743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.1000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8763,11 +8763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8783,11 +8783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8803,11 +8803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.9500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8823,11 +8823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.9000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8843,11 +8843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.8500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8863,11 +8863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.8000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8883,11 +8883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.7500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8903,11 +8903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.7000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8923,11 +8923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.6500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8943,11 +8943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.6000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8963,11 +8963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.5500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -8983,11 +8983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.5000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9003,11 +9003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.4500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9023,11 +9023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.4000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9043,11 +9043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.3500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9063,11 +9063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.3000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9083,11 +9083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9103,11 +9103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9123,11 +9123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.1500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9143,11 +9143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.1000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9163,11 +9163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.0500000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -9183,17 +9183,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.0000000000</y>
+            <y>9.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>0.7500000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9203,17 +9203,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.9500000000</y>
+            <y>9.9174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.1500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9223,17 +9223,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.9000000000</y>
+            <y>9.8949999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.3000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9243,17 +9243,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.8500000000</y>
+            <y>9.8574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.4500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9263,17 +9263,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.8000000000</y>
+            <y>9.805</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.6000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9283,17 +9283,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.7500000000</y>
+            <y>9.7374999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.75</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9303,17 +9303,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.7000000000</y>
+            <y>9.6549999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>0.9000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9323,17 +9323,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.6500000000</y>
+            <y>9.5574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.0500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9343,17 +9343,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.6000000000</y>
+            <y>9.4449999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.2000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9363,17 +9363,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.5500000000</y>
+            <y>9.3174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.3500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9383,17 +9383,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.5000000000</y>
+            <y>9.1749999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9403,17 +9403,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.4500000000</y>
+            <y>9.0174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.6500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9423,17 +9423,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.4000000000</y>
+            <y>8.8449999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.8000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9443,17 +9443,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.3500000000</y>
+            <y>8.6574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>1.9500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9463,17 +9463,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.3000000000</y>
+            <y>8.4549999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.1000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9483,17 +9483,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.2500000000</y>
+            <y>8.2374999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.25</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9503,17 +9503,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.2000000000</y>
+            <y>8.0049999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.4000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9523,17 +9523,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.1500000000</y>
+            <y>7.7574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.5500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9543,17 +9543,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.1000000000</y>
+            <y>7.4949999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.7000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9563,17 +9563,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.0500000000</y>
+            <y>7.2174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>2.8500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9583,17 +9583,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.0000000000</y>
+            <y>6.9249999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9603,17 +9603,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.9500000000</y>
+            <y>6.6174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.1500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9623,17 +9623,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.9000000000</y>
+            <y>6.2949999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.3000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9643,17 +9643,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.8500000000</y>
+            <y>5.9574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.4500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9663,17 +9663,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.8000000000</y>
+            <y>5.6049999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.6000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9683,17 +9683,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.7500000000</y>
+            <y>5.2374999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.75</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9703,17 +9703,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.7000000000</y>
+            <y>4.8549999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>3.9000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9722,18 +9722,18 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>5.6500000000</y>
+            <x>-1.75</x>
+            <y>4.4574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.0500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9742,18 +9742,18 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>5.6000000000</y>
+            <x>-1.75</x>
+            <y>4.0449999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.2000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9762,18 +9762,18 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>5.5500000000</y>
+            <x>-1.75</x>
+            <y>3.6174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.3500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9783,17 +9783,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.5000000000</y>
+            <y>3.1749999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.5</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9803,17 +9803,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.4500000000</y>
+            <y>2.7174999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.6500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9823,17 +9823,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.4000000000</y>
+            <y>2.2449999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.8000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9843,17 +9843,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.3500000000</y>
+            <y>1.7574999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>4.9500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9863,17 +9863,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.3000000000</y>
+            <y>1.2549999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.1000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9883,17 +9883,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2500000000</y>
+            <y>0.7374999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.25</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9903,17 +9903,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2000000000</y>
+            <y>0.2049999999</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.4000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.5000000000</exact>
         </acceleration>
       </state>
       <state>
@@ -9923,17 +9923,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.1500000000</y>
+            <y>-0.3425000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.5500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9943,17 +9943,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.1000000000</y>
+            <y>-0.9050000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.7000000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9963,17 +9963,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.0500000000</y>
+            <y>-1.4825000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>5.8500000000</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>1.4999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -9983,17 +9983,17 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.0000000000</y>
+            <y>-2.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>0.7499999999</exact>
         </acceleration>
       </state>
       <state>
@@ -10003,11 +10003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.9500000000</y>
+            <y>-2.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10023,11 +10023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.9000000000</y>
+            <y>-3.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10043,11 +10043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8500000000</y>
+            <y>-3.875</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10063,11 +10063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8000000000</y>
+            <y>-4.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10082,12 +10082,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.7500000000</y>
+            <x>-1.7499999999</x>
+            <y>-5.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10102,12 +10102,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.7000000000</y>
+            <x>-1.7499999999</x>
+            <y>-5.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10123,11 +10123,11 @@
         <position>
           <point>
             <x>-1.75</x>
-            <y>4.6500000000</y>
+            <y>-6.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10142,12 +10142,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.6000000000</y>
+            <x>-1.7499999999</x>
+            <y>-6.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10162,12 +10162,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.5500000000</y>
+            <x>-1.7499999999</x>
+            <y>-7.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10182,12 +10182,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.5000000000</y>
+            <x>-1.7499999999</x>
+            <y>-8.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10202,12 +10202,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4500000000</y>
+            <x>-1.7499999999</x>
+            <y>-8.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10222,12 +10222,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4000000000</y>
+            <x>-1.7499999999</x>
+            <y>-9.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10242,12 +10242,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.3500000000</y>
+            <x>-1.7499999999</x>
+            <y>-9.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10262,12 +10262,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.3000000000</y>
+            <x>-1.7499999999</x>
+            <y>-10.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10282,12 +10282,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.2500000000</y>
+            <x>-1.7499999999</x>
+            <y>-11.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10302,12 +10302,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.2000000000</y>
+            <x>-1.7499999999</x>
+            <y>-11.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10322,12 +10322,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.1500000000</y>
+            <x>-1.7499999999</x>
+            <y>-12.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10342,12 +10342,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.1000000000</y>
+            <x>-1.7499999999</x>
+            <y>-12.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10362,12 +10362,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0500000000</y>
+            <x>-1.7499999999</x>
+            <y>-13.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10382,12 +10382,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0000000000</y>
+            <x>-1.7499999999</x>
+            <y>-14.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10402,12 +10402,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.9500000000</y>
+            <x>-1.7499999999</x>
+            <y>-14.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10422,12 +10422,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.9000000000</y>
+            <x>-1.7499999999</x>
+            <y>-15.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10442,12 +10442,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.8500000000</y>
+            <x>-1.7499999999</x>
+            <y>-15.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10462,12 +10462,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.8000000000</y>
+            <x>-1.7499999999</x>
+            <y>-16.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10482,12 +10482,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.7500000000</y>
+            <x>-1.7499999999</x>
+            <y>-17.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10502,12 +10502,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.7000000000</y>
+            <x>-1.7499999999</x>
+            <y>-17.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10522,12 +10522,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6500000000</y>
+            <x>-1.7499999999</x>
+            <y>-18.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10542,12 +10542,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6000000000</y>
+            <x>-1.7499999999</x>
+            <y>-18.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10562,12 +10562,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.5500000000</y>
+            <x>-1.7499999999</x>
+            <y>-19.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10582,12 +10582,12 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.5000000000</y>
+            <x>-1.7499999999</x>
+            <y>-20.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10603,11 +10603,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.4500000000</y>
+            <y>-20.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10623,11 +10623,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.4000000000</y>
+            <y>-21.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10643,11 +10643,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.3500000000</y>
+            <y>-21.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10663,11 +10663,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.3000000000</y>
+            <y>-22.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10683,11 +10683,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.2500000000</y>
+            <y>-23.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10703,11 +10703,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.2000000000</y>
+            <y>-23.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10723,11 +10723,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.1500000000</y>
+            <y>-24.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10743,11 +10743,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.1000000000</y>
+            <y>-24.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10763,11 +10763,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.0500000000</y>
+            <y>-25.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10783,11 +10783,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.0000000000</y>
+            <y>-26.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10803,11 +10803,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.9500000000</y>
+            <y>-26.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10823,11 +10823,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.9000000000</y>
+            <y>-27.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10843,11 +10843,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.8500000000</y>
+            <y>-27.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10863,11 +10863,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.8000000000</y>
+            <y>-28.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10883,11 +10883,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.75</y>
+            <y>-29.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10903,11 +10903,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.7000000000</y>
+            <y>-29.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10923,11 +10923,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.6500000000</y>
+            <y>-30.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10943,11 +10943,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.6000000000</y>
+            <y>-30.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10963,11 +10963,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.5499999999</y>
+            <y>-31.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -10983,11 +10983,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.5</y>
+            <y>-32.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11003,11 +11003,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.4500000000</y>
+            <y>-32.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11023,11 +11023,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.3999999999</y>
+            <y>-33.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11043,11 +11043,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.3499999999</y>
+            <y>-33.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11063,11 +11063,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.2999999999</y>
+            <y>-34.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11083,11 +11083,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.25</y>
+            <y>-35.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11103,11 +11103,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.1999999999</y>
+            <y>-35.6750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11123,11 +11123,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.1499999999</y>
+            <y>-36.2750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11143,11 +11143,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.0999999999</y>
+            <y>-36.8750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11163,11 +11163,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.0499999999</y>
+            <y>-37.4750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11183,11 +11183,11 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.9999999999</y>
+            <y>-38.0750000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.5</exact>
+          <exact>6.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
