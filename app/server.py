@@ -1279,6 +1279,11 @@ def cmd_serve(args) -> int:
         from .common import load_scenario
 
         load_scenario(args.scenario, sd)
+    import logging
+
+    # A port scanner or a half-open connection is not an error of ours: websockets would
+    # log each failed handshake with a traceback.
+    logging.getLogger("websockets.server").setLevel(logging.CRITICAL)
     insp = Inspector(
         args.scenario,
         Path(args.scenario_dir) if args.scenario_dir else None,
