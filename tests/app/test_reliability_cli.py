@@ -16,6 +16,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.request
 from dataclasses import replace
 from pathlib import Path
 
@@ -540,3 +541,35 @@ def test_an_unexpected_bug_is_one_line_too(files, tmp_path):
     )
     assert r.returncode == 1 and "Traceback" in r.stderr  # developers can still see it
     shutil.rmtree(tmp_path / "__pycache__", ignore_errors=True)
+
+
+def test_serve_binds_localhost_prints_the_url_and_stops_on_ctrl_c(files):
+    p = subprocess.Popen(
+        [*CMD, "serve", str(files["base"]), "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = p.stdout.readline()
+        m = re.search(r"http://127\.0\.0\.1:(\d+)", line)
+        assert m, line
+        port = int(m.group(1))
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"garbage\r\n\r\n")  # a broken client: no traceback in the log
+        time.sleep(0.3)
+        listening = [
+            c.laddr
+            for c in psutil.Process(p.pid).net_connections(kind="inet")
+            if c.status == psutil.CONN_LISTEN
+        ]
+        assert {a.ip for a in listening} == {"127.0.0.1"}, listening
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    assert "Traceback" not in out + err and "stopped" in out
