@@ -212,7 +212,7 @@ class SensorModel:
             ab = b - a
             ao = a - o
             den = d[:, None, 0] * ab[None, :, 1] - d[:, None, 1] * ab[None, :, 0]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 tt = (ao[None, :, 0] * ab[None, :, 1] - ao[None, :, 1] * ab[None, :, 0]) / den
                 w = (ao[None, :, 0] * d[:, None, 1] - ao[None, :, 1] * d[:, None, 0]) / den
             hit = (np.abs(den) > 1e-12) & (tt > 1e-7) & (w >= -1e-9) & (w <= 1 + 1e-9)
