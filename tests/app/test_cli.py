@@ -14,13 +14,38 @@ from occluscope import scenarios
 CLI = [sys.executable, "-m", "occluscope.app.cli"]
 
 RUN_KEYS = {
-    "scenario", "thresholds", "occlusion", "dt", "steps", "outcome", "collision",
-    "collision_step", "collision_with", "goal_reached", "min_velocity", "time_to_goal",
-    "timing_ms", "per_step",
+    "scenario",
+    "thresholds",
+    "occlusion",
+    "dt",
+    "steps",
+    "outcome",
+    "collision",
+    "collision_step",
+    "collision_with",
+    "goal_reached",
+    "min_velocity",
+    "time_to_goal",
+    "timing_ms",
+    "per_step",
 }
 STEP_KEYS = {
-    "step", "time", "x", "y", "s", "v", "a", "n_candidates", "n_feasible", "n_valid",
-    "n_spawn_points", "n_phantoms", "visible_area", "occluded_area", "fallback", "detected",
+    "step",
+    "time",
+    "x",
+    "y",
+    "s",
+    "v",
+    "a",
+    "n_candidates",
+    "n_feasible",
+    "n_valid",
+    "n_spawn_points",
+    "n_phantoms",
+    "visible_area",
+    "occluded_area",
+    "fallback",
+    "detected",
     "chosen_metrics",
 }
 
@@ -39,8 +64,9 @@ def test_scenarios_lists_every_bundled_scenario() -> None:
 
 def test_run_writes_the_documented_json(tmp_path: Path) -> None:
     out = tmp_path / "run.json"
-    r = cli("run", "parked-cars-pedestrian", "-t", "harm=0.3", "--max-time", "3",
-            "--json", str(out))
+    r = cli(
+        "run", "parked-cars-pedestrian", "-t", "harm=0.3", "--max-time", "3", "--json", str(out)
+    )
     assert r.returncode == 0, r.stderr
     assert "outcome" in r.stdout and "time_limit" in r.stdout
     doc = json.loads(out.read_text())
@@ -53,8 +79,16 @@ def test_run_writes_the_documented_json(tmp_path: Path) -> None:
     first = doc["per_step"][0]
     assert STEP_KEYS <= set(first)
     assert first["n_candidates"] >= first["n_feasible"] >= first["n_valid"] >= 0
-    assert set(first["chosen_metrics"]) == {"ttc", "wttc", "ttce", "dce", "cp", "harm",
-                                           "risk", "btn"}
+    assert set(first["chosen_metrics"]) == {
+        "ttc",
+        "wttc",
+        "ttce",
+        "dce",
+        "cp",
+        "harm",
+        "risk",
+        "btn",
+    }
     assert any(s["n_spawn_points"] > 0 for s in doc["per_step"])
 
 
@@ -70,15 +104,32 @@ def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> 
 
 def test_sweep_prints_the_table_and_writes_runs(tmp_path: Path) -> None:
     out = tmp_path / "sweep.json"
-    r = cli("sweep", "parked-cars-pedestrian", "-t", "harm=0.3", "--max-time", "2",
-            "-j", "2", "--json", str(out))
+    r = cli(
+        "sweep",
+        "parked-cars-pedestrian",
+        "-t",
+        "harm=0.3",
+        "--max-time",
+        "2",
+        "-j",
+        "2",
+        "--json",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     assert "baseline" in r.stdout and "harm=0.3" in r.stdout
     runs = json.loads(out.read_text())["runs"]
     assert [x["thresholds"] for x in runs] == [{}, {"harm": 0.3}]
     for x in runs:
-        assert {"scenario", "thresholds", "outcome", "collision", "goal_reached",
-                "min_velocity", "time_to_goal"} <= set(x)
+        assert {
+            "scenario",
+            "thresholds",
+            "outcome",
+            "collision",
+            "goal_reached",
+            "min_velocity",
+            "time_to_goal",
+        } <= set(x)
 
 
 def test_bench_quick_reports_every_part(tmp_path: Path) -> None:

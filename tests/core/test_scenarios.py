@@ -35,7 +35,10 @@ def _run(name: str, **limits: float):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["parked-cars-pedestrian", "right-turn-pedestrian"])
+@pytest.mark.parametrize(
+    "name",
+    ["left-turn-cyclist", "left-turn-truck", "right-turn-pedestrian", "parked-cars-pedestrian"],
+)
 def test_the_baseline_collides_with_the_hidden_road_user(name: str) -> None:
     run = _run(name)
     assert run.collision
@@ -46,11 +49,17 @@ def test_the_baseline_collides_with_the_hidden_road_user(name: str) -> None:
 @pytest.mark.parametrize(
     "name, limits",
     [
-        ("parked-cars-pedestrian", {"harm": 0.3}),
-        ("parked-cars-pedestrian", {"btn": 0.1}),
+        ("left-turn-cyclist", {"risk": 0.01}),
+        ("left-turn-cyclist", {"dce": 2.0}),
+        ("left-turn-truck", {"risk": 0.01}),
+        ("left-turn-truck", {"harm": 0.1}),
+        ("left-turn-truck", {"btn": 0.1}),
+        ("left-turn-truck", {"dce": 1.0}),
         ("right-turn-pedestrian", {"dce": 2.0}),
         ("right-turn-pedestrian", {"risk": 1e-4}),
         ("right-turn-pedestrian", {"btn": 0.05}),
+        ("parked-cars-pedestrian", {"harm": 0.3}),
+        ("parked-cars-pedestrian", {"btn": 0.1}),
     ],
 )
 def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_goal(
@@ -67,10 +76,14 @@ def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_
 @pytest.mark.parametrize(
     "name, limits",
     [
-        ("parked-cars-pedestrian", {"harm": 0.3}),
+        ("left-turn-cyclist", {"risk": 0.01}),
+        ("left-turn-cyclist", {"dce": 2.0}),
+        ("left-turn-truck", {"risk": 0.01}),
+        ("left-turn-truck", {"btn": 0.1}),
         ("right-turn-pedestrian", {"dce": 2.0}),
         ("right-turn-pedestrian", {"risk": 1e-4}),
         ("right-turn-pedestrian", {"btn": 0.05}),
+        ("parked-cars-pedestrian", {"harm": 0.3}),
     ],
 )
 def test_limits_slow_the_ego_near_blind_spots_in_the_clear_variant(name, limits) -> None:
@@ -80,6 +93,8 @@ def test_limits_slow_the_ego_near_blind_spots_in_the_clear_variant(name, limits)
     assert limited.min_velocity < base.min_velocity - 0.05
     # ...and it accelerates back afterwards: the last speed is well above the minimum.
     assert limited.frames[-1].ego.v > limited.min_velocity + 2.0
+    # Slowing is local: far from the blind spots it drives as fast as the baseline does.
+    assert max(f.ego.v for f in limited.frames) > 0.9 * max(f.ego.v for f in base.frames)
 
 
 @pytest.mark.slow
