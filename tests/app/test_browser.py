@@ -88,7 +88,7 @@ def _type_into(page, label: str, value: str) -> None:
 def served():
     from occluscope.app.server import Inspector
 
-    insp = Inspector("parked-cars-pedestrian", port=0, max_time=4.5, limits={"harm": 1.0})
+    insp = Inspector("right-turn-pedestrian", port=0, max_time=6.0, limits={"harm": 1.0})
     try:
         assert insp.wait_idle(180), insp.h_status.content
         yield insp
