@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from occluscope import scenarios
 from occluscope.core.assess import Thresholds, judge
 from occluscope.core.metrics import evaluate, metric_names, synthetic_case

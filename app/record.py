@@ -23,6 +23,7 @@ from typing import Any
 
 import rerun as rr
 import rerun.blueprint as rrb
+
 from occluscope.app.common import UserError, check_writable
 from occluscope.core.simulation import Run
 from occluscope.layers import all_frame_drawables, rerun_sink, static_drawables

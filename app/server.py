@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from occluscope import scenarios as bundled
 
 from .common import UserError

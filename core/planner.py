@@ -630,7 +630,13 @@ class Feasibility:
     ok: np.ndarray
 
     check_names = (
-        "finite", "accel", "speed", "curvature", "curvature_rate", "yaw_rate", "lat_accel"
+        "finite",
+        "accel",
+        "speed",
+        "curvature",
+        "curvature_rate",
+        "yaw_rate",
+        "lat_accel",
     )
 
     def failed(self, i: int) -> tuple[str, ...]:

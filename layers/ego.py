@@ -4,6 +4,7 @@ events report a collision."""
 from __future__ import annotations
 
 import numpy as np
+
 from occluscope.core.types import EgoParams, EgoState, TrajectoryBatch
 
 from .drawables import EGO, Boxes, Drawable, Lines, Points, hex_color

@@ -5,6 +5,7 @@ the ones the sensor has not (yet) seen ghosted under their own name so they can 
 from __future__ import annotations
 
 import numpy as np
+
 from occluscope.core.types import AgentType, ObstacleSet
 
 from .drawables import HIDDEN, OBSTACLE, Boxes, Drawable, Labels

@@ -4,6 +4,7 @@ and 2-sigma uncertainty ellipses at a few steps along the horizon."""
 from __future__ import annotations
 
 import numpy as np
+
 from occluscope.core.types import PhantomPredictions
 
 from .drawables import PHANTOM, Boxes, Drawable, Ellipses, Lines

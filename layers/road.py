@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+
 from occluscope.core.route import ReferencePath
 from occluscope.core.world import World
 

@@ -4,6 +4,7 @@ agent type, kind and the occluding obstacle."""
 from __future__ import annotations
 
 import numpy as np
+
 from occluscope.core.spawn import SpawnKind, SpawnPoints
 from occluscope.core.types import AgentType
 

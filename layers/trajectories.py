@@ -10,6 +10,7 @@ valid (passes everything).
 from __future__ import annotations
 
 import numpy as np
+
 from occluscope.core.types import TrajectoryBatch
 
 from .drawables import (

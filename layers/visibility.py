@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+
 from occluscope.core.sensor import Visibility
 
 from .drawables import (

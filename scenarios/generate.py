@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import shapely
+
 from occluscope.core import roads
 from occluscope.core.types import AgentType
 from occluscope.core.world import Goal, Obstacle, PlanningProblem, RoadMap, World

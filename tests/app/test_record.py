@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+
 from occluscope.app import record
 from occluscope.app.common import UserError
 from occluscope.layers import all_frame_drawables, static_drawables

@@ -24,6 +24,7 @@ import numpy as np
 import psutil
 import pytest
 import shapely
+
 from occluscope.core import roads
 from occluscope.core.scenario import load_world, write_world
 from occluscope.core.types import AgentType

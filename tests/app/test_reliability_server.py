@@ -26,6 +26,7 @@ import shapely
 import viser
 import websockets
 import zstandard
+
 from occluscope.app.server import Inspector, usable
 from occluscope.core.assess import Thresholds
 from occluscope.core.scenario import write_world

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+
 from occluscope.app.common import UserError
 from occluscope.app.server import Inspector, check_bind, open_server
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+
 from occluscope.core.roads import arc, connect, make_lanelet, road_map, straight
 from occluscope.core.route import ReferencePath, reference_path_for
 from occluscope.core.types import AgentType, ObstacleSet

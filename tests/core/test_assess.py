@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from occluscope.core.assess import MAXIMA, MINIMA, NAMES, ThresholdError, Thresholds, judge
 from occluscope.core.metrics import MetricTable, evaluate, synthetic_case
 

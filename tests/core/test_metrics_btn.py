@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+
 from occluscope.core.metrics import evaluate
 from occluscope.core.metrics.aligned import Aligned
 from occluscope.core.metrics.brake import required_deceleration

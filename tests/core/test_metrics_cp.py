@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from scipy import integrate
+
 from occluscope.core.metrics import evaluate
 from occluscope.core.metrics.gauss import ndtr, rect_probability
 from occluscope.core.types import AgentType, EgoParams, PhantomPredictions, TrajectoryBatch
-from scipy import integrate
 
 
 def reference(mean, cov, centre, heading, a, b) -> float:

@@ -8,6 +8,7 @@ import numpy as np
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from occluscope.core.metrics import evaluate
 from occluscope.core.metrics.geometry import rect_distance, rect_overlap
 from occluscope.core.types import EgoParams, PhantomPredictions, TrajectoryBatch

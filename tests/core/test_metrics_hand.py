@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+
 from occluscope.core.metrics import evaluate, harm_at
 from occluscope.core.metrics.aligned import Aligned
 from occluscope.core.types import AgentType, EgoParams, PhantomPredictions, TrajectoryBatch

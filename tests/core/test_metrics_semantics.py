@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from occluscope.core.metrics import (
     METRICS,
     Context,

@@ -13,12 +13,12 @@ import warnings
 
 import numpy as np
 import pytest
+from test_metrics_btn import curved_case
+
 from occluscope.core.metrics import evaluate, synthetic_case
 from occluscope.core.metrics.aligned import Aligned
 from occluscope.core.metrics.brake import required_deceleration
 from occluscope.core.types import EgoParams
-
-from test_metrics_btn import curved_case
 
 EGO = EgoParams()
 

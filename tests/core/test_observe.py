@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+from roadkit import CAR_L, CAR_W, obstacles
+
 from occluscope.core.observe import Observation, Observer, OcclusionConfig
 from occluscope.core.phantoms import PhantomConfig
 from occluscope.core.spawn import SpawnKind
 from occluscope.core.types import AgentType, EgoState, ObstacleSet
-from roadkit import CAR_L, CAR_W, obstacles
 
 STAGES = {"sensor", "spawn", "phantoms"}
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from roadkit import build_crossing
+
 from occluscope.core.phantoms import PhantomConfig, RouteCache, predict
 from occluscope.core.roads import connect, make_lanelet, road_map, straight
 from occluscope.core.spawn import DEFAULT_AGENTS, SpawnKind, SpawnPoints
 from occluscope.core.types import AgentType
-from roadkit import build_crossing
 
 CROSSING = build_crossing()
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from occluscope.core import planner as pl
 from occluscope.core.roads import arc, straight
 from occluscope.core.route import ReferencePath

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from roadkit import build_crossing, build_right_turn
+
 from occluscope.core.roads import connect, make_lanelet, neighbours, road_map, straight
 from occluscope.core.route import (
     ReferencePath,
@@ -17,7 +19,6 @@ from occluscope.core.route import (
     start_lanelet,
 )
 from occluscope.core.world import Goal
-from roadkit import build_crossing, build_right_turn
 
 FAST = settings(max_examples=40, deadline=None)
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+
 from occluscope.core.scenario import (
     OPEN_END_STEP,
     ScenarioError,

@@ -10,8 +10,6 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from occluscope.core.sensor import SensorConfig, SensorModel
-from occluscope.core.types import ObstacleSet
 from roadkit import (
     CAR_L,
     CAR_W,
@@ -25,6 +23,9 @@ from roadkit import (
     obstacles,
     true_circle,
 )
+
+from occluscope.core.sensor import SensorConfig, SensorModel
+from occluscope.core.types import ObstacleSet
 
 FAST = settings(max_examples=40, deadline=None)
 TINY = 1e-6  # m^2: what set operations on the same edges may leave over

@@ -10,6 +10,8 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from roadkit import CAR_L, CAR_W, make_corner, make_crossing, make_street, obstacles
+
 from occluscope.core.sensor import SensorConfig, SensorModel
 from occluscope.core.spawn import (
     DEFAULT_AGENTS,
@@ -21,7 +23,6 @@ from occluscope.core.spawn import (
     find_spawn_points,
 )
 from occluscope.core.types import AgentType, ObstacleSet
-from roadkit import CAR_L, CAR_W, make_corner, make_crossing, make_street, obstacles
 
 FAST = settings(max_examples=30, deadline=None)
 PED = DEFAULT_AGENTS[AgentType.PEDESTRIAN]

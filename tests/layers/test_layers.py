@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from occluscope.layers import LAYERS, all_frame_drawables, frame_drawables, static_drawables
 from occluscope.layers import drawables as dr
 from occluscope.layers.phantoms import sigma_ellipses
