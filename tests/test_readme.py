@@ -20,4 +20,4 @@ def test_library_example_runs(capsys) -> None:
         os.chdir(cwd)
     out = capsys.readouterr().out
     assert "pedestrian behind turn" in out  # the corner hides the crossing street
-    assert "True" in out and "risk" in out  # a verdict and a failed threshold by name
+    assert "True" in out and "dce" in out  # a verdict and a failed threshold by name
