@@ -90,7 +90,7 @@ def intersection(filter_lane: bool = False) -> RoadMap:
     if filter_lane:
         # Eastbound, along the left edge of the west arm's lane and straight on: where
         # cyclists filter past cars queueing at the intersection.
-        yf = -0.35
+        yf = FILTER_Y
         L[34] = roads.make_lanelet(
             34, roads.straight((-BOX - ARM, yf), e, ARM), 0.9, types=("bicycleLane",)
         )
@@ -172,7 +172,7 @@ class Spec:
 
     The hidden road user reaches its conflict point with the ego's route (documented per
     builder) at `hidden_time`, after waiting `hidden_delay` s at its start; the occluder
-    passes its reference point at `occluder_time`.
+    (a vehicle waiting at the intersection) creeps at `occluder_speed`.
     """
 
     ego_start: float  # distance of the ego before the intersection box / street start
@@ -182,17 +182,21 @@ class Spec:
     hidden_time: float
     hidden_delay: float = 0.0
     occluder_speed: float = 0.0
-    occluder_time: float = 0.0
-    hidden_offset: float = 0.0  # lateral offset of the hidden road user's path (left +)
 
 
 SPECS: dict[str, Spec] = {
     # Hidden road users are quick (a cyclist at 6-8 m/s, a pedestrian running at 3 m/s):
     # they emerge inside the ego's stopping distance unless it slowed down beforehand.
-    "left-turn-cyclist": Spec(45.0, 7.6, 20.0, 5.0, 6.6, 0.0, 0.4, 0.0, 1.4),
-    "left-turn-truck": Spec(45.0, 7.6, 20.0, 7.0, 7.5, 0.0, 0.5, 0.0),
-    "right-turn-pedestrian": Spec(45.0, 7.6, 20.0, 3.0, 8.4, 7.32),
-    "parked-cars-pedestrian": Spec(10.0, 8.0, 20.0, 3.0, 4.8, 3.63),
+    "left-turn-cyclist": Spec(
+        45.0, 7.6, 20.0, hidden_speed=5.0, hidden_time=6.6, occluder_speed=0.4
+    ),
+    "left-turn-truck": Spec(45.0, 7.6, 20.0, hidden_speed=7.0, hidden_time=7.5, occluder_speed=0.5),
+    "right-turn-pedestrian": Spec(
+        45.0, 7.6, 20.0, hidden_speed=3.0, hidden_time=8.4, hidden_delay=7.32
+    ),
+    "parked-cars-pedestrian": Spec(
+        10.0, 8.0, 20.0, hidden_speed=3.0, hidden_time=4.8, hidden_delay=3.63
+    ),
 }
 
 
@@ -247,12 +251,37 @@ def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
     return float(shapely.LineString(line).project(shapely.Point(xy)))
 
 
+def _hidden_user(line, conflict, spec: Spec, k: int, kind, role, length, width) -> Obstacle:
+    """The hidden road user (id 201) on `line`, passing `conflict` at spec.hidden_time."""
+    states = timed(
+        line,
+        _arc_length_at(line, conflict),
+        spec.hidden_time,
+        spec.hidden_speed,
+        spec.hidden_delay,
+        k,
+    )
+    return mover(201, kind, role, length, width, states)
+
+
+def _from_south(name: str, road: RoadMap, spec: Spec, goal, obstacles) -> World:
+    """A World whose ego approaches the intersection from the south."""
+    prob = _problem(
+        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+    )
+    return World(name, "", DT, road, tuple(obstacles), prob)
+
+
+WEST_GOAL = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
+FILTER_Y = -0.35  # the filter lane's centre line
+
+
 def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
     """Ego from the south turns left (west). On the crossing road a car creeps towards the
     intersection from the west (it waits to turn); a cyclist filters past it on its left,
     hidden from the ego by the car until it clears the car's front, and crosses the ego's
-    turning path (conflict point x = -0.2, y = -1.75 + hidden_offset). The car's centre
-    is at x = -7.5 at t = 0."""
+    turning path (conflict point x = -0.2, y = FILTER_Y). The car's centre is at
+    x = -7.5 at t = 0."""
     road = intersection(filter_lane=True)
     k = _steps(spec.duration)
     car_line = route_line(road, [7, 20, 5])
@@ -261,23 +290,13 @@ def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
     car = waiting(car_line, s0, spec.occluder_speed, np.inf, 7.5, 6.0, k)
     obstacles = [mover(101, AgentType.CAR, "car", 4.5, 1.8, car)]
     if hidden:
-        y = -LANE / 2 + spec.hidden_offset
+        # Where the ego's turn (radius BOX + LANE / 2 about (-BOX, -BOX)) crosses the lane.
+        x_conf = -BOX + float(np.sqrt((BOX + LANE / 2) ** 2 - (FILTER_Y + BOX) ** 2))
         line = route_line(road, [34, 35, 36])
-        x_conf = -BOX + float(np.sqrt((BOX + LANE / 2) ** 2 - (y + BOX) ** 2))
-        bike = timed(
-            line,
-            _arc_length_at(line, (x_conf, y)),
-            spec.hidden_time,
-            spec.hidden_speed,
-            spec.hidden_delay,
-            k,
+        obstacles.append(
+            _hidden_user(line, (x_conf, FILTER_Y), spec, k, AgentType.BICYCLE, "bicycle", 2.0, 0.9)
         )
-        obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
-    goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
-    )
-    return World("left-turn-cyclist", "", DT, road, tuple(obstacles), prob)
+    return _from_south("left-turn-cyclist", road, spec, WEST_GOAL, obstacles)
 
 
 def left_turn_truck(spec: Spec, hidden: bool) -> World:
@@ -285,7 +304,7 @@ def left_turn_truck(spec: Spec, hidden: bool) -> World:
     intersection (it waits to turn left and yields to the ego); a cyclist on the bicycle
     lane beside it rides straight on, hidden from the ego by the truck until it passes
     the truck's front, and crosses the ego's turning path (conflict point x = -4.4,
-    y = 1.7). The truck's centre is at y = 12 at occluder_time."""
+    y = 1.7)."""
     road = intersection()
     k = _steps(spec.duration)
     line = route_line(road, [4, 14, 2])
@@ -296,21 +315,13 @@ def left_turn_truck(spec: Spec, hidden: bool) -> World:
     )
     obstacles = [mover(101, AgentType.TRUCK, "truck", 9.0, 2.5, truck)]
     if hidden:
-        bline = route_line(road, [31, 32, 33])
-        bike = timed(
-            bline,
-            _arc_length_at(bline, (-LANE - BIKE / 2, 1.7)),
-            spec.hidden_time,
-            spec.hidden_speed,
-            spec.hidden_delay,
-            k,
+        line = route_line(road, [31, 32, 33])
+        obstacles.append(
+            _hidden_user(
+                line, (-LANE - BIKE / 2, 1.7), spec, k, AgentType.BICYCLE, "bicycle", 2.0, 0.9
+            )
         )
-        obstacles.append(mover(201, AgentType.BICYCLE, "bicycle", 2.0, 0.9, bike))
-    goal = shapely.box(-BOX - 40, 0.0, -BOX - 30, LANE)
-    prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
-    )
-    return World("left-turn-truck", "", DT, road, tuple(obstacles), prob)
+    return _from_south("left-turn-truck", road, spec, WEST_GOAL, obstacles)
 
 
 def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
@@ -322,20 +333,13 @@ def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
     obstacles: list[Obstacle] = []
     if hidden:
         line = np.array([[BOX + 5.0, -LANE - 1.5], [BOX + 5.0, LANE + 3.0]])
-        ped = timed(
-            line,
-            _arc_length_at(line, (BOX + 5.0, -LANE / 2)),
-            spec.hidden_time,
-            spec.hidden_speed,
-            spec.hidden_delay,
-            k,
+        obstacles.append(
+            _hidden_user(
+                line, (BOX + 5.0, -LANE / 2), spec, k, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5
+            )
         )
-        obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
     goal = shapely.box(BOX + 30, -LANE, BOX + 40, 0.0)
-    prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
-    )
-    return World("right-turn-pedestrian", "", DT, road, tuple(obstacles), prob)
+    return _from_south("right-turn-pedestrian", road, spec, goal, obstacles)
 
 
 def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
@@ -348,8 +352,9 @@ def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
     obstacles: list[Obstacle] = [parked(301 + i, x, -3.0) for i, x in enumerate(xs)]
     if hidden:
         line = np.array([[52.5, -3.5], [52.5, 6.0]])
-        ped = timed(line, 3.5, spec.hidden_time, spec.hidden_speed, spec.hidden_delay, k)
-        obstacles.append(mover(201, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5, ped))
+        obstacles.append(
+            _hidden_user(line, (52.5, 0.0), spec, k, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5)
+        )
     goal = shapely.box(120.0, -LANE / 2, 130.0, LANE / 2)
     prob = _problem(road, (spec.ego_start, 0.0), 0.0, spec.ego_speed, goal, spec.duration)
     return World("parked-cars-pedestrian", "", DT, road, tuple(obstacles), prob)
