@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from occluscope import scenarios as bundled
@@ -70,27 +72,36 @@ def check_writable(path: Path, what: str = "output") -> Path:
     return path
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and rename: never a partial file."""
+@contextmanager
+def atomic_target(path: Path, what: str = "output") -> Iterator[Path]:
+    """A temporary path in the target's folder; renamed onto `path` when the block ends
+    normally, removed when it raises, so the target never holds a partial file. OS
+    errors (disk full, folder gone) become one-line UserErrors."""
     path = Path(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     except OSError as e:
-        raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
+        raise UserError(f"{what} {path}: cannot write ({e.strerror or e})") from None
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
-        if isinstance(e, OSError):  # disk full, folder gone, ...: one line, nothing left
-            raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
+        if isinstance(e, OSError):
+            raise UserError(f"{what} {path}: cannot write ({e.strerror or e})") from None
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes, what: str = "output") -> None:
+    """Write via a temporary file in the same folder and rename: never a partial file."""
+    with atomic_target(path, what) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def atomic_write_text(path: Path, text: str) -> None:

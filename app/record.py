@@ -15,7 +15,6 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
-import tempfile
 import uuid
 from importlib import metadata as _md
 from pathlib import Path
@@ -24,7 +23,7 @@ from typing import Any
 import rerun as rr
 import rerun.blueprint as rrb
 
-from occluscope.app.common import UserError, check_writable
+from occluscope.app.common import UserError, atomic_target, check_writable
 from occluscope.core.simulation import Run
 from occluscope.layers import all_frame_drawables, rerun_sink, static_drawables
 from occluscope.layers.plots import event_kind, step_scalars
@@ -173,34 +172,15 @@ def _stream(run: Run) -> rr.RecordingStream:
 def write_recording(run: Run, path: str | os.PathLike) -> Path:
     """Write `run` as a .rrd file; the target path never holds a partial file."""
     path = check_recording_path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as e:
-        raise UserError(f"recording {path}: cannot write ({e.strerror or e})") from None
-    os.close(fd)
-    rec = None
-    try:
+    with atomic_target(path, "recording") as tmp:
         rec = _stream(run)
-        rec.send_recording_name(f"{run.world.scenario_id} ({run.outcome})")
-        rec.save(tmp, default_blueprint=blueprint(run))
-        log_run(rec, run)
-        rec.flush()
-        rec.disconnect()  # closes the file sink (footer written)
-        rec = None
-        os.replace(tmp, path)
-    except BaseException as e:
-        if rec is not None:
-            try:
-                rec.disconnect()
-            except Exception:
-                pass
         try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):  # disk full, folder gone, ...: one line, nothing left
-            raise UserError(f"recording {path}: cannot write ({e.strerror or e})") from None
-        raise
+            rec.send_recording_name(f"{run.world.scenario_id} ({run.outcome})")
+            rec.save(str(tmp), default_blueprint=blueprint(run))
+            log_run(rec, run)
+            rec.flush()
+        finally:
+            rec.disconnect()  # closes the file sink (footer written)
     return path
 
 
