@@ -37,7 +37,7 @@ from .common import UserError
 # Maxima (a trajectory fails above): harm, risk, cp, btn. Minima (fails below): the rest.
 METRIC_UI: dict[str, tuple[float, float, float, float, str]] = {
     "harm": (0.0, 1.0, 0.01, 0.2, ""),
-    "risk": (0.0, 1.0, 0.005, 0.05, ""),
+    "risk": (0.0, 1.0, 0.001, 0.01, ""),
     "cp": (0.0, 1.0, 0.01, 0.3, ""),
     "btn": (0.0, 3.0, 0.05, 1.0, ""),
     "ttc": (0.0, 10.0, 0.1, 1.5, "s"),
@@ -47,7 +47,7 @@ METRIC_UI: dict[str, tuple[float, float, float, float, str]] = {
 }
 MAXIMA = ("harm", "risk", "cp", "btn")
 MINIMA = ("ttc", "wttc", "ttce", "dce")
-INITIAL_LIMITS = {"harm": 0.2}
+INITIAL_LIMITS = {"risk": 0.01}  # the paper's R_max for scenario 1
 SPEEDS = {"1x (real time)": 1.0, "2x": 2.0, "4x": 4.0, "8x": 8.0}
 LAYER_LABELS = {
     "road": "Road",

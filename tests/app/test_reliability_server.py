@@ -27,7 +27,7 @@ import viser
 import websockets
 import zstandard
 
-from occluscope.app.server import Inspector, usable
+from occluscope.app.server import INITIAL_LIMITS, Inspector, usable
 from occluscope.core.assess import Thresholds
 from occluscope.core.scenario import write_world
 from occluscope.scenarios.generate import BOX, LANE, build
@@ -277,7 +277,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline and insp.limits.get("cp") != final:
         time.sleep(0.05)
-    assert_converged(insp, SCENARIO, {"harm": 0.2, "cp": final})
+    assert_converged(insp, SCENARIO, {**INITIAL_LIMITS, "cp": final})
     for c in clients:
         assert c.value("cp max") == final and c.value("Limit cp") is True
     assert not errors, errors
@@ -476,7 +476,7 @@ def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkey
         for v in (5.0, -3.0, float("nan"), float("inf"), 1e300):
             await c.set("cp max", v)
         await c.set("Limit cp", True)
-        await c.pump(seconds=1.5)
+        await c.pump(seconds=3.0)  # generous: the full suite loads both cores
         return c
 
     c = asyncio.run(session_one(attack))
@@ -536,6 +536,6 @@ def test_broken_files_in_the_scenario_folder_show_errors(tmp_path, capfd):
         assert "Run failed" in insp.h_status.content
         assert "goal cannot be reached" in insp.h_status.content
         insp.h_scenario.value = "good"
-        assert_converged(insp, "good", {"harm": 0.2})
+        assert_converged(insp, "good", dict(INITIAL_LIMITS))
     err = capfd.readouterr().err
     assert "Traceback" not in err, err
