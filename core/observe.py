@@ -62,16 +62,18 @@ class Observer:
         ego: EgoState,
         obstacles: ObstacleSet,
         boundary: BoundaryView | None = None,
+        visibility: Visibility | None = None,
     ) -> Observation:
         """Visible and occluded areas with `obstacles` (what the ego has detected) as
         occluders, spawn points and phantom predictions for the ego pose.
 
-        `boundary` reuses a boundary view already computed for this pose.
+        `boundary` reuses a boundary view already computed for this pose; `visibility`
+        reuses a whole view computed for this pose with exactly these occluders.
         """
         cfg = self.config
         t0 = time.perf_counter()
         origin = ego.xy
-        vis = self.sensor.view(origin, ego.heading, obstacles, boundary=boundary)
+        vis = visibility or self.sensor.view(origin, ego.heading, obstacles, boundary=boundary)
         t1 = time.perf_counter()
         s, d, _ = self.ref.to_frenet(origin)
         sp = find_spawn_points(

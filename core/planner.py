@@ -721,6 +721,7 @@ def collision_free(
     obstacles: PhantomPredictions | None,
     ego: EgoParams,
     margin: float = 0.0,
+    table=None,
 ) -> np.ndarray:
     """(N,) True where the ego rectangle (enlarged by `margin` m on each side) overlaps
     no obstacle's predicted rectangle (nominal length x width) at any grid step. Steps
@@ -732,7 +733,7 @@ def collision_free(
         return np.ones(tr.n, dtype=bool)
     _check_grid(tr, obstacles)
     if margin == 0.0:
-        ttc = _metric_column(tr, obstacles, ego, "ttc")
+        ttc = _metric_column(tr, obstacles, ego, "ttc", table)
         if ttc is not None:
             return np.isposinf(ttc)  # NaN (undefined trajectory) counts as colliding
     el, ew = ego.length + 2 * margin, ego.width + 2 * margin
@@ -812,11 +813,27 @@ def _present_only(obstacles: PhantomPredictions) -> PhantomPredictions:
     )  # fmt: skip
 
 
+def obstacle_table(
+    c: Candidates | TrajectoryBatch, obstacles: PhantomPredictions | None, ego: EgoParams
+):
+    """The "ttc" and "cp" metrics of every candidate against the detected obstacles, in one
+    evaluation: pass it to `collision_free` and `costs` so both share it."""
+    tr = c.traj if isinstance(c, Candidates) else c
+    if obstacles is None or obstacles.n == 0:
+        return None
+    from .metrics import evaluate
+
+    return evaluate(tr, _present_only(obstacles), ego, names=["ttc", "cp"])
+
+
 def _metric_column(
-    tr: TrajectoryBatch, obstacles: PhantomPredictions, ego: EgoParams, name: str
+    tr: TrajectoryBatch, obstacles: PhantomPredictions, ego: EgoParams, name: str, table=None
 ) -> np.ndarray | None:
     """Column `name` of core.metrics.evaluate against the obstacles (NaN where the
-    metrics call a trajectory undefined), or None while core.metrics has no evaluate."""
+    metrics call a trajectory undefined), or None while core.metrics has no evaluate.
+    A `table` from `obstacle_table` is used as it is."""
+    if table is not None and name in table.names:
+        return np.asarray(table.column(name), dtype=float)
     try:
         from .metrics import evaluate
     except ImportError:
@@ -866,8 +883,10 @@ def costs(
     cfg: PlannerConfig,
     obstacles: PhantomPredictions | None,
     ego: EgoParams,
+    table=None,
 ) -> Costs:
-    """Weighted costs of every candidate against the detected obstacles' predictions."""
+    """Weighted costs of every candidate against the detected obstacles' predictions
+    (`table`: an `obstacle_table` to reuse)."""
     tr = c.traj
     raw = {
         "jerk_lat": c.jerk_lat_sq,
@@ -883,7 +902,7 @@ def costs(
         dist = np.hypot(obstacles.x[None] - tr.x[:, None], obstacles.y[None] - tr.y[:, None])
         near = np.exp(-dist / cfg.obstacle_scale)
         raw["distance_obstacles"] = np.sum(np.where(np.isnan(near), 0.0, near), axis=(1, 2))
-        cp = _metric_column(tr, obstacles, ego, "cp")
+        cp = _metric_column(tr, obstacles, ego, "cp", table)
         if cp is None:
             cp = collision_probability(tr, obstacles, ego)
         raw["collision_prob"] = np.where(np.isnan(cp), 1.0, cp)  # undefined: assume the worst

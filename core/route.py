@@ -77,6 +77,8 @@ class ReferencePath:
             object.__setattr__(self, name, _arr(name, getattr(self, name), shape=(m,)))
         if np.any(np.diff(self.s) <= 0):
             raise RouteError("reference path arc length must increase strictly")
+        # Derived once: every sample() interpolates the continuous heading.
+        object.__setattr__(self, "_heading_unwrapped", _arr("heading", np.unwrap(self.heading)))
 
     @staticmethod
     def from_polyline(
@@ -115,7 +117,7 @@ class ReferencePath:
         the ends the path is extended along its end tangents."""
         s = np.asarray(s, dtype=np.float64)
         sc = np.clip(s, self.s[0], self.s[-1])
-        hu = np.unwrap(self.heading)
+        hu = self._heading_unwrapped
         x = np.interp(sc, self.s, self.xy[:, 0])
         y = np.interp(sc, self.s, self.xy[:, 1])
         h = np.interp(sc, self.s, hu)
@@ -180,7 +182,7 @@ class ReferencePath:
         return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
 
     def _refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
-        dh = np.diff(np.unwrap(self.heading)) / np.diff(self.s)  # heading rate per segment
+        dh = np.diff(self._heading_unwrapped) / np.diff(self.s)  # heading rate per segment
         last = len(dh) - 1
         for _ in range(iters):
             x, y, h, _, _ = self.sample(s)

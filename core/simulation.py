@@ -319,7 +319,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         gt = obstacles_at(world, step0 + k)
         # Perceive: which ground-truth obstacles does the sensor see?
         t0 = time.perf_counter()
-        _, bview, mask = observer.detect(ego, gt)
+        vis_gt, bview, mask = observer.detect(ego, gt)
         detected = gt.subset(mask)
         timings["perceive"] = (time.perf_counter() - t0) * 1e3
         for oid in detected.ids:
@@ -329,7 +329,9 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
                 if k > 0:
                     events.append(f"{o.role} {oid} detected")
         # Observe blind spots and phantoms (the ego knows only what it detected).
-        obs = observer.observe(ego, detected, boundary=bview)
+        # When the ego detected every occluder in range, its view is the ground truth's.
+        same = set(vis_gt.obstacle_ids.tolist()) <= set(detected.ids.tolist())
+        obs = observer.observe(ego, detected, boundary=bview, visibility=vis_gt if same else None)
         timings.update(obs.timings)
         preds = obs.predictions if cfg.occlusion else PhantomPredictions.empty(obs.predictions.t)
         # Plan.
@@ -341,8 +343,9 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         obst_pred = obstacle_predictions(
             world, tuple(int(i) for i in detected.ids), step0 + k, traj.t
         )
-        costs = pl.costs(cand, pcfg, obst_pred, cfg.ego)
-        free = pl.collision_free(cand, obst_pred, cfg.ego)
+        known = pl.obstacle_table(cand, obst_pred, cfg.ego)
+        costs = pl.costs(cand, pcfg, obst_pred, cfg.ego, table=known)
+        free = pl.collision_free(cand, obst_pred, cfg.ego, table=known)
         timings["planning"] = (time.perf_counter() - t0) * 1e3
         # Assess against the phantoms.
         table: MetricTable | None = None
@@ -350,7 +353,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         valid = np.ones(traj.n, dtype=bool)
         if cfg.occlusion:
             t0 = time.perf_counter()
-            table = evaluate(traj, preds, cfg.ego, names)
+            table = _assess_funnel(traj, preds, cfg, names, feas.ok & free)
             timings["metrics"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
             verdict = judge(table, cfg.thresholds)
@@ -371,7 +374,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             valid = np.concatenate([valid, [False]])
             cost_total = np.concatenate([costs.total, [np.nan]])
             if table is not None:
-                table = evaluate(traj, preds, cfg.ego, names)
+                table = _assess_funnel(traj, preds, cfg, names, feas_ok & free)
                 verdict = judge(table, cfg.thresholds)
             reasons = _reasons(feas, ("emergency stop",))
         else:
@@ -440,6 +443,20 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         ego = nxt
         kappa = float(traj.kappa[chosen, 1])
         k += 1
+
+
+def _assess_funnel(
+    traj: TrajectoryBatch,
+    preds: PhantomPredictions,
+    cfg: SimConfig,
+    names: tuple[str, ...],
+    usable: np.ndarray,
+) -> MetricTable:
+    """The occlusion metrics inside the evaluation funnel: only for feasible,
+    collision-free candidates (the others are rejected already); their rows are
+    undefined."""
+    rows = np.flatnonzero(usable)
+    return evaluate(traj.take(rows), preds, cfg.ego, names).expand(rows, traj.n)
 
 
 def _with_events(frame: Frame, text: str) -> Frame:

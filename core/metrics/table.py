@@ -47,6 +47,22 @@ class MetricTable:
     defined: np.ndarray
     per_step: Mapping[str, np.ndarray] = field(default_factory=dict)
 
+    def expand(self, rows: np.ndarray, n: int) -> MetricTable:
+        """This table's rows placed at indices `rows` of an n-row table; the other rows
+        are undefined (NaN, worst -1), as for candidates the evaluation funnel skipped."""
+        rows = np.asarray(rows, dtype=np.int64)
+        m = len(self.names)
+        values = np.full((n, m), np.nan)
+        worst = np.full((n, m), -1, dtype=np.int64)
+        defined = np.zeros((n, m), dtype=bool)
+        values[rows], worst[rows], defined[rows] = self.values, self.worst, self.defined
+        per_step = {}
+        for k, v in self.per_step.items():
+            full = np.full((n,) + v.shape[1:], np.nan)
+            full[rows] = v
+            per_step[k] = full
+        return MetricTable(self.names, values, worst, defined, per_step)
+
     def __post_init__(self) -> None:
         names = tuple(self.names)
         object.__setattr__(self, "names", names)
