@@ -833,6 +833,7 @@ class Inspector:
                             break
                         self._dirty = False
                         snap = self._snapshot()
+                    self._guard_scenario(snap["scenario"])
                     try:
                         self._render(snap)
                     except Exception as e:  # noqa: BLE001
@@ -844,6 +845,13 @@ class Inspector:
             with self._lock:
                 if not self._dirty or self._closing:
                     return
+
+    def _guard_scenario(self, name: str) -> None:
+        """A client message can set the dropdown's value without its callback running
+        (viser applies the value, then fails on a bad companion field such as injected
+        options): a value outside the catalog is put back to the loaded scenario."""
+        if self.h_scenario.value not in self.catalog:
+            self.h_scenario.value = name
 
     def _snapshot(self) -> dict:
         """Everything a redraw needs, read under the lock."""

@@ -343,7 +343,10 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         obst_pred = obstacle_predictions(
             world, tuple(int(i) for i in detected.ids), step0 + k, traj.t
         )
-        known = pl.obstacle_table(cand, obst_pred, cfg.ego)
+        # Known obstacles matter only for feasible candidates (the funnel's next stage).
+        rows = np.flatnonzero(feas.ok)
+        known = pl.obstacle_table(traj.take(rows), obst_pred, cfg.ego)
+        known = known.expand(rows, traj.n) if known is not None else None
         costs = pl.costs(cand, pcfg, obst_pred, cfg.ego, table=known)
         free = pl.collision_free(cand, obst_pred, cfg.ego, table=known)
         timings["planning"] = (time.perf_counter() - t0) * 1e3
