@@ -250,25 +250,18 @@ class ViserSink:
             visible=not empty,
         )
 
-    def _boxes(self, path: str, d: Boxes) -> Any:
-        xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
-        n = xy.shape[0]
-        v, f = unit_box()
+    def _instances(self, path, mesh, n, pose, colors, opacity) -> Any:
+        """One batched-mesh node of n instances of a unit mesh; pose() -> (positions,
+        wxyz, scales) is only called when there are instances (an empty drawable keeps
+        its node, hidden)."""
+        v, f = mesh
         empty = n == 0
         if empty:
             pos, wxyz, scl = np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.ones((1, 3))
             col = np.zeros((1, 3), np.uint8)
         else:
-            pos = to_3d(xy, d.z + d.height / 2)
-            wxyz = yaw_wxyz(d.heading)
-            scl = np.column_stack(
-                [
-                    np.asarray(d.length, float).reshape(-1),
-                    np.asarray(d.width, float).reshape(-1),
-                    np.full(n, d.height),
-                ]
-            )
-            col = self._colors(d.colors, n)
+            pos, wxyz, scl = pose()
+            col = self._colors(colors, n)
         return self.scene.add_batched_meshes_simple(
             path,
             v,
@@ -277,7 +270,7 @@ class ViserSink:
             batched_positions=pos.astype(np.float32),
             batched_scales=scl.astype(np.float32),
             batched_colors=col,
-            opacity=None if d.opacity >= 1 else float(d.opacity),
+            opacity=opacity,
             side="double",
             flat_shading=True,
             cast_shadow=False,
@@ -286,36 +279,33 @@ class ViserSink:
             visible=not empty,
         )
 
+    def _boxes(self, path: str, d: Boxes) -> Any:
+        xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
+        n = xy.shape[0]
+
+        def pose():
+            scl = np.column_stack(
+                [
+                    np.asarray(d.length, float).reshape(-1),
+                    np.asarray(d.width, float).reshape(-1),
+                    np.full(n, d.height),
+                ]
+            )
+            return to_3d(xy, d.z + d.height / 2), yaw_wxyz(d.heading), scl
+
+        opacity = None if d.opacity >= 1 else float(d.opacity)
+        return self._instances(path, unit_box(), n, pose, d.colors, opacity)
+
     def _ellipses(self, path: str, d: Ellipses) -> Any:
         xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
         n = xy.shape[0]
-        v, f = unit_disc()
-        empty = n == 0
-        if empty:
-            pos, wxyz, scl = np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.ones((1, 3))
-            col = np.zeros((1, 3), np.uint8)
-        else:
+
+        def pose():
             half = np.asarray(d.half_axes, float).reshape(-1, 2)
-            pos = to_3d(xy, d.z)
-            wxyz = yaw_wxyz(d.angle)
             scl = np.column_stack([np.maximum(half, 1e-3), np.ones(n)])
-            col = self._colors(d.colors, n)
-        return self.scene.add_batched_meshes_simple(
-            path,
-            v,
-            f,
-            batched_wxyzs=wxyz.astype(np.float32),
-            batched_positions=pos.astype(np.float32),
-            batched_scales=scl.astype(np.float32),
-            batched_colors=col,
-            opacity=float(d.opacity),
-            side="double",
-            flat_shading=True,
-            cast_shadow=False,
-            receive_shadow=False,
-            lod="off",
-            visible=not empty,
-        )
+            return to_3d(xy, d.z), yaw_wxyz(d.angle), scl
+
+        return self._instances(path, unit_disc(), n, pose, d.colors, float(d.opacity))
 
     def _labels(self, path: str, d: Labels) -> list[Any]:
         xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
