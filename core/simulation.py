@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -23,8 +23,6 @@ from .sensor import Visibility
 from .spawn import SpawnPoints
 from .types import EgoParams, EgoState, ObstacleSet, PhantomPredictions, TrajectoryBatch
 from .world import World, rectangle
-
-OUTCOMES = ("goal_reached", "collision", "time_limit")
 
 
 @dataclass(frozen=True)
@@ -233,9 +231,7 @@ def desired_speed(world: World, route: list[int], cfg: SimConfig) -> float:
     return float(min(max(world.problem.v, 10.0), cfg.ego.max_speed))
 
 
-def _goal_reached(
-    world: World, ego: EgoState, footprint: shapely.Polygon, lanelet_ids: set[int]
-) -> bool:
+def _goal_reached(world: World, ego: EgoState, lanelet_ids: set[int]) -> bool:
     g = world.problem.goal
     if g.time is not None and ego.time < g.time[0] - 1e-9:
         return False
@@ -302,7 +298,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     if abs(pcfg.dt - dt) > 1e-9:
         pcfg = pl.replace_dt(pcfg, dt)
     vdes = desired_speed(world, route, cfg)
-    pcfg = _with(pcfg, desired_speed=vdes)
+    pcfg = replace(pcfg, desired_speed=vdes)
     observer = Observer(world.road, ref, cfg.perception)
     names = tuple(metric_names())
     goal_ids = set(world.problem.goal.lanelets)
@@ -434,7 +430,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             frame = _with_events(frame, f"collision with {role} {hit}")
             yield frame
             return "collision", k + 1, hit, nxt
-        if _goal_reached(world, nxt, fp, goal_ids):
+        if _goal_reached(world, nxt, goal_ids):
             frame = _with_events(frame, "goal reached")
             yield frame
             return "goal_reached", None, None, nxt
@@ -463,15 +459,7 @@ def _assess_funnel(
 
 
 def _with_events(frame: Frame, text: str) -> Frame:
-    from dataclasses import replace
-
     return replace(frame, events=frame.events + (text,))
-
-
-def _with(cfg: pl.PlannerConfig, **kw) -> pl.PlannerConfig:
-    from dataclasses import replace
-
-    return replace(cfg, **kw)
 
 
 @dataclass(frozen=True)
