@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from occluscope import scenarios
+from occluscope.core import allocator
 from occluscope.core.assess import Thresholds, judge
 from occluscope.core.metrics import evaluate, metric_names, synthetic_case
 from occluscope.core.simulation import SimConfig, simulate
@@ -73,6 +74,7 @@ def machine() -> dict[str, Any]:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "platform": platform.platform(),
+        "allocator_tuned": allocator.tune(),
     }
 
 

@@ -119,10 +119,13 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Every failure ends as one line on stderr: user errors exit 2, Ctrl-C 130, a bug 1
     (OCCLUSCOPE_DEBUG=1 shows its traceback)."""
+    from occluscope.core import allocator
+
     from .common import UserError, fail
 
     try:
         args = parser().parse_args(argv)
+        allocator.tune()
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.showwarning = _one_line_warning
         return _dispatch(args)
