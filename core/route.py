@@ -78,7 +78,9 @@ class ReferencePath:
         if np.any(np.diff(self.s) <= 0):
             raise RouteError("reference path arc length must increase strictly")
         # Derived once: every sample() interpolates the continuous heading.
-        object.__setattr__(self, "_heading_unwrapped", _arr("heading", np.unwrap(self.heading)))
+        hu = _arr("heading", np.unwrap(self.heading))
+        object.__setattr__(self, "_heading_unwrapped", hu)
+        object.__setattr__(self, "_heading_rate", np.diff(hu) / np.diff(self.s))
 
     @staticmethod
     def from_polyline(
@@ -146,29 +148,32 @@ class ReferencePath:
         pts = np.asarray(xy, dtype=np.float64)
         shape = pts.shape[:-1]
         pts = pts.reshape(-1, 2)
-        a = self.xy[:-1]
-        ab = self.xy[1:] - a
-        ab2 = np.einsum("ij,ij->i", ab, ab)
+        ax, ay = self.xy[:-1, 0], self.xy[:-1, 1]
+        abx, aby = np.diff(self.xy[:, 0]), np.diff(self.xy[:, 1])
+        ab2 = abx * abx + aby * aby
+        inv_ab2 = 1.0 / np.where(ab2 > 0.0, ab2, 1.0)
+        seglen = np.sqrt(ab2)
+        last = len(ab2) - 1
         s_out = np.empty(len(pts))
         d_out = np.empty(len(pts))
         inside = np.empty(len(pts), dtype=bool)
         for i in range(0, len(pts), chunk):  # chunks bound memory, not a per-point loop
-            p = pts[i : i + chunk]
-            ap = p[:, None, :] - a[None, :, :]
-            u = np.einsum("qmj,mj->qm", ap, ab) / ab2
+            px, py = pts[i : i + chunk, 0], pts[i : i + chunk, 1]
+            apx = px[:, None] - ax[None]
+            apy = py[:, None] - ay[None]
+            u = (apx * abx + apy * aby) * inv_ab2
             uc = np.clip(u, 0.0, 1.0)
-            foot = a[None] + uc[..., None] * ab[None]
-            dist2 = np.sum((p[:, None, :] - foot) ** 2, axis=-1)
+            fx = apx - uc * abx
+            fy = apy - uc * aby
+            dist2 = fx * fx + fy * fy
             j = np.argmin(dist2, axis=1)
-            q = np.arange(len(p))
+            q = np.arange(len(px))
             uj = u[q, j]
-            cross = ab[j, 0] * ap[q, j, 1] - ab[j, 1] * ap[q, j, 0]
-            seglen = np.sqrt(ab2[j])
-            s_out[i : i + chunk] = self.s[j] + np.clip(uj, 0, 1) * seglen
-            d_signed = np.sign(cross) * np.sqrt(dist2[q, j])
-            d_out[i : i + chunk] = d_signed
+            cross = abx[j] * apy[q, j] - aby[j] * apx[q, j]
+            s_out[i : i + chunk] = self.s[j] + np.clip(uj, 0, 1) * seglen[j]
+            d_out[i : i + chunk] = np.sign(cross) * np.sqrt(dist2[q, j])
             before = (j == 0) & (uj < 0)
-            after = (j == len(ab) - 1) & (uj > 1)
+            after = (j == last) & (uj > 1)
             inside[i : i + chunk] = ~(before | after)
         # The nearest point on the polyline is the foot of a segment's normal, but
         # to_cartesian offsets along the normal of the heading interpolated between
@@ -181,18 +186,31 @@ class ReferencePath:
         inside &= np.abs(d_out) <= max_distance
         return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
 
+    def _pose(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, y and unwrapped heading at arc lengths s inside [s[0], s[-1]]."""
+        return (
+            np.interp(s, self.s, self.xy[:, 0]),
+            np.interp(s, self.s, self.xy[:, 1]),
+            np.interp(s, self.s, self._heading_unwrapped),
+        )
+
     def _refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
-        dh = np.diff(self._heading_unwrapped) / np.diff(self.s)  # heading rate per segment
+        dh = self._heading_rate
         last = len(dh) - 1
+        lo, hi = self.s[0], self.s[-1]
+        px, py = p[:, 0], p[:, 1]
         for _ in range(iters):
-            x, y, h, _, _ = self.sample(s)
-            rx, ry = p[:, 0] - x, p[:, 1] - y
-            along = rx * np.cos(h) + ry * np.sin(h)
-            d = -rx * np.sin(h) + ry * np.cos(h)
+            x, y, h = self._pose(s)
+            c, sn = np.cos(h), np.sin(h)
+            rx, ry = px - x, py - y
+            along = rx * c + ry * sn
+            if np.max(np.abs(along)) < 1e-12:  # converged: further steps change nothing
+                break
+            d = ry * c - rx * sn
             k = dh[np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, last)]
-            s = np.clip(s + along / np.maximum(1.0 - k * d, 0.1), self.s[0], self.s[-1])
-        x, y, h, _, _ = self.sample(s)
-        d = -(p[:, 0] - x) * np.sin(h) + (p[:, 1] - y) * np.cos(h)
+            s = np.clip(s + along / np.maximum(1.0 - k * d, 0.1), lo, hi)
+        x, y, h = self._pose(s)
+        d = (py - y) * np.cos(h) - (px - x) * np.sin(h)
         return s, d
 
 

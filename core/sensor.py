@@ -310,30 +310,39 @@ class SensorModel:
 def _shadow_hulls(o: np.ndarray, fps: list[BaseGeometry], radius: float) -> np.ndarray:
     """Per footprint, the region hidden behind it up to beyond the sensor range
     (footprint included): the convex hull of its vertices and far points on rays
-    through them, with intermediate far points so wide obstacles are covered too."""
-    coords, index = [], []
+    through them, with intermediate far points so wide obstacles are covered too.
+    Vectorised over the footprints."""
     far = radius * 1.2
-    for i, fp in enumerate(fps):
-        v = np.asarray(shapely.get_coordinates(shapely.convex_hull(fp)))
-        rel = v - o
-        c = np.arctan2(*(np.mean(rel, axis=0)[::-1]))
-        ang = (np.arctan2(rel[:, 1], rel[:, 0]) - c + np.pi) % (2 * np.pi) - np.pi
-        lo, hi = ang.min(), ang.max()
-        if hi - lo >= np.pi - 1e-6 or shapely.covers(fp, shapely.Point(o)):
-            # The sensor sits inside or wrapped by this footprint: it hides everything.
-            coords.append(o + far * 1.5 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]))
-            index.append(np.full(4, i))
-            continue
-        k = max(int(np.ceil((hi - lo) / np.radians(10))), 1) + 1
-        fa = c + np.linspace(lo, hi, k)
-        # Far enough that the chords between far points stay outside the range.
-        reach = far / np.cos(min((hi - lo) / (2 * (k - 1)), 1.2))
-        fp_far = o + reach * np.column_stack([np.cos(fa), np.sin(fa)])
-        pts = np.vstack([v, fp_far])
-        coords.append(pts)
-        index.append(np.full(len(pts), i))
-    mp = shapely.multipoints(np.vstack(coords), indices=np.concatenate(index))
-    return shapely.convex_hull(mp)
+    fp_arr = np.array(fps, dtype=object)
+    m = len(fps)
+    v, owner = shapely.get_coordinates(shapely.convex_hull(fp_arr), return_index=True)
+    rel = v - o
+    count = np.bincount(owner, minlength=m)
+    mean_x = np.bincount(owner, rel[:, 0], minlength=m) / np.maximum(count, 1)
+    mean_y = np.bincount(owner, rel[:, 1], minlength=m) / np.maximum(count, 1)
+    c = np.arctan2(mean_y, mean_x)
+    ang = (np.arctan2(rel[:, 1], rel[:, 0]) - c[owner] + np.pi) % (2 * np.pi) - np.pi
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    lo = np.minimum.reduceat(ang, starts)
+    hi = np.maximum.reduceat(ang, starts)
+    span = hi - lo
+    # The sensor sits inside or wrapped by a footprint: that one hides everything.
+    wrapped = (span >= np.pi - 1e-6) | shapely.covers(fp_arr, shapely.Point(o))
+    k = np.maximum(np.ceil(span / np.radians(10)).astype(int), 1) + 1
+    k[wrapped] = 4
+    j = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
+    fi = np.repeat(np.arange(m), k)
+    fa = c[fi] + lo[fi] + span[fi] * j / (k[fi] - 1)
+    # Far enough that the chords between far points stay outside the range.
+    reach = far / np.cos(np.minimum(span / (2 * (k - 1)), 1.2))
+    far_pts = o + reach[fi, None] * np.column_stack([np.cos(fa), np.sin(fa)])
+    box = o + far * 1.5 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]])
+    far_pts[wrapped[fi]] = np.tile(box, (int(wrapped.sum()), 1))
+    index = np.concatenate([owner, fi])
+    order = np.argsort(index, kind="stable")
+    pts, index = np.vstack([v, far_pts])[order], index[order]
+    # a wrapped footprint's own vertices lie inside its box: harmless in the hull
+    return shapely.convex_hull(shapely.multipoints(pts, indices=index))
 
 
 MIN_PART_AREA = 1e-3  # m^2: floating-point slivers along shared edges are far smaller
