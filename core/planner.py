@@ -899,9 +899,16 @@ def costs(
         raw["collision_prob"] = np.zeros(tr.n)
     else:
         _check_grid(tr, obstacles)
-        dist = np.hypot(obstacles.x[None] - tr.x[:, None], obstacles.y[None] - tr.y[:, None])
-        near = np.exp(-dist / cfg.obstacle_scale)
-        raw["distance_obstacles"] = np.sum(np.where(np.isnan(near), 0.0, near), axis=(1, 2))
+        dx = obstacles.x[None] - tr.x[:, None]
+        dy = obstacles.y[None] - tr.y[:, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        np.sqrt(dx, out=dx)
+        dx *= -1.0 / cfg.obstacle_scale
+        near = np.exp(dx, out=dx)
+        near[np.isnan(near)] = 0.0  # steps at which an obstacle is absent
+        raw["distance_obstacles"] = near.sum(axis=(1, 2))
         cp = _metric_column(tr, obstacles, ego, "cp", table)
         if cp is None:
             cp = collision_probability(tr, obstacles, ego)

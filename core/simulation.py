@@ -308,11 +308,11 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     ever_detected: set[int] = set()
     kappa = 0.0  # the ego's path curvature, carried from the trajectory it follows
     k = 0
+    gt = obstacles_at(world, step0)
     while True:
         timings: dict[str, float] = {}
         events: list[str] = []
         t_step = time.perf_counter()
-        gt = obstacles_at(world, step0 + k)
         # Perceive: which ground-truth obstacles does the sensor see?
         t0 = time.perf_counter()
         vis_gt, bview, mask = observer.detect(ego, gt)
@@ -440,6 +440,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             return "time_limit", None, None, nxt
         yield frame
         ego = nxt
+        gt = gt_next
         kappa = float(traj.kappa[chosen, 1])
         k += 1
 

@@ -136,10 +136,28 @@ class Obstacle:
         st = self.state_at(step)
         if st is None:
             return None
+        k = min(step - self.t0, self.states.shape[0] - 1)
         if self.footprints is not None:
-            k = min(step - self.t0, len(self.footprints) - 1)
             return self.footprints[k]
-        return rectangle(st[0], st[1], st[2], self.length, self.width)
+        return self._rectangles[k]
+
+    @cached_property
+    def _rectangles(self) -> np.ndarray:
+        """(K,) footprint rectangles of all states, built once (a pure memo)."""
+        return rectangles(
+            self.states[:, 0], self.states[:, 1], self.states[:, 2], self.length, self.width
+        )
+
+
+def rectangles(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length, width) -> np.ndarray:
+    """(K,) oriented rectangles centred at (x, y) (each (K,)), as shapely polygons."""
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    hl, hw = np.asarray(length) / 2.0, np.asarray(width) / 2.0
+    lx = np.array([1.0, -1.0, -1.0, 1.0]) * np.reshape(hl, (-1, 1))
+    ly = np.array([1.0, 1.0, -1.0, -1.0]) * np.reshape(hw, (-1, 1))
+    px = np.asarray(x)[:, None] + lx * c - ly * s
+    py = np.asarray(y)[:, None] + lx * s + ly * c
+    return shapely.polygons(np.stack([px, py], axis=-1))
 
 
 def rectangle(x: float, y: float, heading: float, length: float, width: float) -> shapely.Polygon:

@@ -19,7 +19,7 @@ may touch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -122,7 +122,23 @@ class _Path:
     f4: dict[str, np.ndarray]  # flat (N*T,) float32 per-segment tables for the intervals
 
 
-def _path(al: Aligned, a: float, b: float) -> _Path:
+@dataclass(frozen=True)
+class _Polyline:
+    """The braking path of every trajectory: start speed v0 (N,), vertices vx, vy (N, T+1)
+    incl. the extension, arc lengths s (N, T+1), segment lengths seg and unit directions
+    mdx, mdy (N, T), and kseg (N, T), the segment of the coasting pose at each step."""
+
+    v0: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    s: np.ndarray
+    seg: np.ndarray
+    mdx: np.ndarray
+    mdy: np.ndarray
+    kseg: np.ndarray
+
+
+def _polyline(al: Aligned) -> _Polyline:
     n, steps = al.n, al.steps
     v0 = np.maximum(al.ev[:, 0], 0.0)
     vx = np.empty((n, steps + 1))
@@ -139,6 +155,12 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
     safe = np.where(moving, seg, 1.0)
     mdx = np.where(moving, np.diff(vx, axis=1) / safe, al.ec)
     mdy = np.where(moving, np.diff(vy, axis=1) / safe, al.es)
+    kseg = _segment_of(s[:, :-1], v0[:, None] * al.t[None, :], "right")
+    return _Polyline(v0, vx, vy, s, seg, mdx, mdy, kseg)
+
+
+def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
+    v0, vx, vy, s, seg, mdx, mdy = (line.v0, line.vx, line.vy, line.s, line.seg, line.mdx, line.mdy)
     ch, sh = al.ec, al.es
     # chord frame per trajectory (u along, w across); u is monotone for ordinary paths
     cx, cy = vx[:, -1] - vx[:, 0], vy[:, -1] - vy[:, 0]
@@ -156,7 +178,6 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
     eu = a * cphi + b * sphi
     ew = a * sphi + b * cphi
     table_u, org_u = _bin_counts(np.where(mono[:, None], u, 0.0), _BIN)
-    kseg = _segment_of(s[:, :-1], v0[:, None] * al.t[None, :], "right")
     u_lo = np.minimum(u[:, :-1], u[:, 1:]) - eu
     u_hi = np.maximum(u[:, :-1], u[:, 1:]) + eu
     w_lo = np.minimum(w[:, :-1], w[:, 1:]) - ew
@@ -203,7 +224,7 @@ def _path(al: Aligned, a: float, b: float) -> _Path:
         w_hi=w_hi,
         table_u=table_u,
         org_u=org_u,
-        kseg=kseg,
+        kseg=line.kseg,
         f4=f4,
     )
 
@@ -239,20 +260,20 @@ def _contact_grid(al: Aligned, gx, gy, gc, gs, a: float, b: float) -> np.ndarray
     return hit
 
 
-def _coasting(al: Aligned, path: _Path, a: float, b: float) -> np.ndarray:
+def _coasting(al: Aligned, line: _Polyline, a: float, b: float) -> np.ndarray:
     """(N, P) True where coasting at v0 along the path touches the prediction at some
     step (one pose per trajectory and step, shared by all predictions)."""
     n, steps = al.n, al.steps
-    arc = path.v0[:, None] * al.t[None, :]
-    nk = np.arange(n)[:, None] * steps + path.kseg
+    arc = line.v0[:, None] * al.t[None, :]
+    nk = np.arange(n)[:, None] * steps + line.kseg
 
     def at(x):
         return x.ravel()[nk]
 
-    sigma = np.minimum(arc - at(path.s[:, :-1]), at(path.seg))
-    gx = at(path.vx[:, :-1]) + sigma * at(path.mdx)
-    gy = at(path.vy[:, :-1]) + sigma * at(path.mdy)
-    return _contact_grid(al, gx, gy, at(path.ch), at(path.sh), a, b).any(axis=2)
+    sigma = np.minimum(arc - at(line.s[:, :-1]), at(line.seg))
+    gx = at(line.vx[:, :-1]) + sigma * at(line.mdx)
+    gy = at(line.vy[:, :-1]) + sigma * at(line.mdy)
+    return _contact_grid(al, gx, gy, at(al.ec), at(al.es), a, b).any(axis=2)
 
 
 def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
@@ -448,16 +469,33 @@ def _chain_end(lo_d: np.ndarray, hi_d: np.ndarray) -> np.ndarray:
 def required_deceleration(al: Aligned) -> np.ndarray:
     """(N, P) smallest constant deceleration (m/s^2) from t = 0 that keeps trajectory n free
     of contact with prediction p's nominal footprint at every step; inf if none does."""
-    n, p, steps = al.n, al.p, al.steps
+    n, p = al.n, al.p
     out = np.zeros((n, p))
     if n == 0 or p == 0:
         return out
     a, b = 0.5 * al.ego.length, 0.5 * al.ego.width
-    path = _path(al, a, b)
-    rows = np.flatnonzero(_coasting(al, path, a, b).ravel())
-    if rows.size == 0:
+    line = _polyline(al)
+    coast = _coasting(al, line, a, b)
+    keep = np.flatnonzero(coast.any(axis=1))
+    if keep.size == 0:
         return out
+    # the exact work only for the trajectories whose coasting touches a prediction
+    hits = np.flatnonzero(coast.ravel())
+    per_traj = ("ex", "ey", "eh", "ev", "ec", "es", "ego_ok", "defined")
+    sub = replace(al, **{f: getattr(al, f)[keep] for f in per_traj})
+    line = _Polyline(*(getattr(line, f.name)[keep] for f in fields(_Polyline)))
+    rows = np.searchsorted(keep, hits // p) * p + hits % p
+    sub_out = np.zeros((keep.size, p))
+    sub_out.ravel()[rows] = _required(sub, line, rows, a, b)
+    out[keep] = sub_out
+    return out
 
+
+def _required(al: Aligned, line: _Polyline, rows: np.ndarray, a: float, b: float):
+    """a_req of the (trajectory, prediction) rows (flat n * P + p, sorted) whose coasting
+    touches the prediction."""
+    p, steps = al.p, al.steps
+    path = _path(al, line, a, b)
     # steps of those (trajectory, prediction) rows whose phantom box meets the path's box
     rn, rp = rows // p, rows % p
     pt = rp[:, None] * steps + np.arange(steps)[None, :]
@@ -485,5 +523,4 @@ def required_deceleration(al: Aligned) -> np.ndarray:
     hi_d = np.full((rows.size, 2 * steps), -np.inf)
     lo_d[col, i_t * 2 + i_slot] = a_lo
     hi_d[col, i_t * 2 + i_slot] = a_hi
-    out.ravel()[rows] = _chain_end(lo_d, hi_d)
-    return out
+    return _chain_end(lo_d, hi_d)
