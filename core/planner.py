@@ -263,18 +263,8 @@ class FrenetState:
 def _project(ref: ReferencePath, xy: np.ndarray, iterations: int = 20) -> tuple[float, float]:
     """(s, d) of a point such that ref.to_cartesian(s, d) reproduces it."""
     s0, _, _ = ref.to_frenet(xy)
-    s = float(s0)
-    for _ in range(iterations):
-        xr, yr, hr, kr, _ = ref.sample(s)
-        ex, ey = xy[0] - float(xr), xy[1] - float(yr)
-        f = ex * np.cos(hr) + ey * np.sin(hr)
-        d = -ex * np.sin(hr) + ey * np.cos(hr)
-        if abs(f) < 1e-12:
-            break
-        s += float(f / max(1.0 - float(kr) * float(d), _Q_MIN))
-    xr, yr, hr, _, _ = ref.sample(s)
-    d = -(xy[0] - float(xr)) * np.sin(hr) + (xy[1] - float(yr)) * np.cos(hr)
-    return s, float(d)
+    s, d = ref.refine(np.asarray(xy, dtype=float)[None], np.atleast_1d(s0), iterations)
+    return float(s[0]), float(d[0])
 
 
 def frenet_state(ref: ReferencePath, ego: EgoState, kappa: float = 0.0) -> FrenetState:
@@ -798,9 +788,39 @@ def collision_probability(
     return out
 
 
-def _present_only(obstacles: PhantomPredictions) -> PhantomPredictions:
-    """The predictions with at least one finite step (an all-NaN one cannot collide)."""
-    keep = np.any(np.isfinite(obstacles.x) & np.isfinite(obstacles.y), axis=1)
+def _present_only(
+    obstacles: PhantomPredictions, near: TrajectoryBatch | None = None, ego: EgoParams | None = None
+) -> PhantomPredictions:
+    """The predictions with at least one finite step (an all-NaN one cannot collide).
+
+    With `near` and `ego`: only those that come within reach of the trajectories' bounding
+    box at some step, where reach covers footprint contact and the collision probability's
+    Gaussian up to CLIP sigmas; the others have ttc = inf and cp = 0 for every trajectory.
+    At least one prediction is kept, so that "undefined" keeps its meaning."""
+    ox, oy = obstacles.x, obstacles.y
+    keep = np.any(np.isfinite(ox) & np.isfinite(oy), axis=1)
+    if near is not None and ego is not None and near.n and keep.any():
+        from .metrics.gauss import CLIP
+
+        ex, ey = near.x[np.isfinite(near.x)], near.y[np.isfinite(near.y)]
+        if ex.size and ey.size:
+            var = np.nan_to_num(np.trace(obstacles.cov, axis1=2, axis2=3), nan=0.0)
+            half = 0.5 * np.hypot(obstacles.length, obstacles.width)
+            reach = (
+                0.5 * np.hypot(ego.length, ego.width)
+                + 2.0 * half  # the phantom's footprint and cp's disc of equal area
+                + CLIP * np.sqrt(np.max(var, axis=1))
+                + 1e-6
+            )[:, None]
+            with np.errstate(invalid="ignore"):
+                inside = (
+                    (ox >= ex.min() - reach)
+                    & (ox <= ex.max() + reach)
+                    & (oy >= ey.min() - reach)
+                    & (oy <= ey.max() + reach)
+                )
+            close = keep & inside.any(axis=1)
+            keep = close if close.any() else keep & (np.cumsum(keep) == 1)
     if keep.all():
         return obstacles
     i = np.flatnonzero(keep)
@@ -823,7 +843,7 @@ def obstacle_table(
         return None
     from .metrics import evaluate
 
-    return evaluate(tr, _present_only(obstacles), ego, names=["ttc", "cp"])
+    return evaluate(tr, _present_only(obstacles, tr, ego), ego, names=["ttc", "cp"])
 
 
 def _metric_column(

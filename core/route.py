@@ -181,7 +181,7 @@ class ReferencePath:
         # (Newton steps on (p - c(s)) . t(s) = 0) so that the conversions invert each other.
         m = inside
         if np.any(m):
-            s_m, d_m = self._refine(pts[m], s_out[m])
+            s_m, d_m = self.refine(pts[m], s_out[m])
             s_out[m], d_out[m] = s_m, d_m
         inside &= np.abs(d_out) <= max_distance
         return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
@@ -194,7 +194,10 @@ class ReferencePath:
             np.interp(s, self.s, self._heading_unwrapped),
         )
 
-    def _refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
+    def refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
+        """Newton steps on (p - c(s)) . t(s) = 0 from arc lengths s (K,) for points p (K, 2)
+        inside the path's span, until converged or `iters` steps: (s, d) such that
+        to_cartesian(s, d) gives p back."""
         dh = self._heading_rate
         last = len(dh) - 1
         lo, hi = self.s[0], self.s[-1]

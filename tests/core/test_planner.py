@@ -405,6 +405,35 @@ def test_obstacle_costs_penalise_the_trajectory_through_a_parked_car(line, backe
     assert np.all(far.raw["distance_obstacles"] < 1e-100)
 
 
+def test_obstacle_table_skips_only_obstacles_out_of_reach(line):
+    """Dropping far obstacles before the evaluation must not change any ttc or cp."""
+    from occluscope.core.metrics import evaluate
+
+    cfg = pl.PlannerConfig()
+    fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 10.0, 0.0))
+    c = pl.sample(line, fs, cfg)
+    rng = np.random.default_rng(3)
+    # one beside the fan, beyond footprint contact but within reach of its Gaussian
+    contact = 0.5 * np.hypot(EGO.length, EGO.width) + np.hypot(4.5, 1.8)
+    beside = float(np.max(c.traj.y)) + contact + 1.0
+    x = np.r_[30.0, 25.0, 40.0, rng.uniform(-100.0, 200.0, 10)]
+    y = np.r_[0.0, 4.0, beside, rng.uniform(-60.0, 60.0, 10)]
+    cars = parked(cfg.t, x, y, rng.uniform(-3, 3, x.size), cov=4.0)
+    table = pl.obstacle_table(c, cars, EGO)
+    full = evaluate(c.traj, cars, EGO, names=["ttc", "cp"])
+    assert np.array_equal(table.values, full.values, equal_nan=True)
+    assert np.array_equal(table.defined, full.defined)
+    assert np.any(np.isfinite(table.column("ttc")))
+    # beside and far ones only: the Gaussian's reach decides what is kept
+    some = parked(cfg.t, np.r_[x[3:], x[2]], np.r_[y[3:], y[2]], cov=4.0)
+    table = pl.obstacle_table(c, some, EGO)
+    assert np.max(table.column("cp")) > 1e-3
+    assert np.array_equal(table.values, evaluate(c.traj, some, EGO, ["ttc", "cp"]).values)
+    # every obstacle out of reach: no conflict anywhere, still defined
+    gone = pl.obstacle_table(c, parked(cfg.t, [5000.0, -4000.0], [0.0, 0.0]), EGO)
+    assert np.all(np.isinf(gone.column("ttc"))) and np.all(gone.column("cp") == 0.0)
+
+
 # --------------------------------------------------------------------------- collisions
 
 
