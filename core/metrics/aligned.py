@@ -67,7 +67,7 @@ def common_steps(trajs: TrajectoryBatch, preds: PhantomPredictions) -> int:
                 "resample one of them"
             )
     steps = min(te.shape[0], tp.shape[0])
-    if not np.allclose(te[:steps], tp[:steps], rtol=0.0, atol=tol):
+    if not np.max(np.abs(te[:steps] - tp[:steps])) <= tol:  # np.allclose: 10x the overhead
         raise ValueError("time grids differ: the common steps are not at the same times")
     return steps
 

@@ -25,6 +25,10 @@ CLIP = 6.0  # sigmas; the Gaussian mass beyond is < 1e-9 per side
 # (largest |rho|, Gauss-Legendre nodes, integrate over asin(r)) tiers of the correction
 _TIERS = ((0.5, 3, False), (0.7, 4, False), (0.9, 6, False), (0.999, 12, True), (1.5, 24, True))
 
+# Gauss-Legendre nodes and weights per tier, computed once (leggauss solves an
+# eigenproblem on every call)
+_LEGGAUSS = {n: np.polynomial.legendre.leggauss(n) for _, n, _ in _TIERS}
+
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 # Abramowitz & Stegun 26.2.17, absolute error < 7.5e-8
 _P = 0.2316419
@@ -63,7 +67,7 @@ def _correction(hp, hm, kp, km, rho, nodes: int, substitute: bool) -> np.ndarray
 
     substitute: integrate over theta = asin(r) (smooth up to |rho| -> 1) instead of r.
     Arrays are laid out (nodes, K) so that every operation runs along K."""
-    xg, wg = np.polynomial.legendre.leggauss(nodes)
+    xg, wg = _LEGGAUSS[nodes]
     wg = wg.astype(rho.dtype)
     frac = (0.5 * (1.0 + xg)).astype(rho.dtype)[:, None]
     if substitute:
@@ -116,10 +120,12 @@ def rect_probability(mx, my, sxx, syy, sxy, a, b, dtype=np.float64) -> np.ndarra
     mx, my, sx, sy, a, b, rho = (v[idx] for v in (mx, my, sx, sy, a, b, rho))
     hp, hm = (a - mx) / sx, (-a - mx) / sx
     kp, km = (b - my) / sy, (-b - my) / sy
-    p = ((ndtr(hp) - ndtr(hm)) * (ndtr(kp) - ndtr(km))).astype(np.float64)
+    m = hp.size
+    cdf = ndtr(np.concatenate([hp, hm, kp, km]))  # one call: fewer passes for small inputs
+    p = ((cdf[:m] - cdf[m : 2 * m]) * (cdf[2 * m : 3 * m] - cdf[3 * m :])).astype(np.float64)
     arho = np.abs(rho)
     lower = 0.0
-    for upper, nodes, substitute in _TIERS:
+    for upper, nodes, substitute in _TIERS if np.any(arho > 0.0) else ():
         sel = np.flatnonzero((arho > lower) & (arho <= upper))
         if sel.size:
             args = (hp[sel], hm[sel], kp[sel], km[sel], rho[sel])
