@@ -26,6 +26,23 @@ import numpy as np
 from .aligned import Aligned
 from .geometry import circumradius, rect_overlap
 
+# per-segment float32 tables of the interval computation: the swept box, then the rest
+_BOX = ("u_mid", "u_half", "w_mid", "w_half")
+_REST = (
+    "ch",
+    "sh",
+    "seg",
+    "v_e1",
+    "v_e2",
+    "inv_e1",
+    "inv_e2",
+    "rx",
+    "ry",
+    "mdx",
+    "mdy",
+    "s0",
+    "s1",
+)
 _BIN = 0.5  # m, bin width of the arc-length lookup tables (only affects pruning)
 
 
@@ -119,7 +136,8 @@ class _Path:
     table_u: np.ndarray
     org_u: np.ndarray
     kseg: np.ndarray  # (N, T) segment of the coasting pose at each step
-    f4: dict[str, np.ndarray]  # flat (N*T,) float32 per-segment tables for the intervals
+    box4: np.ndarray  # (len(_BOX), N*T) float32 per-segment box tables
+    rest4: np.ndarray  # (len(_REST), N*T) float32 per-segment tables for the intervals
 
 
 @dataclass(frozen=True)
@@ -204,6 +222,9 @@ def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
     # 1 / motion along the ego axes
     f4["inv_e1"] = _inverse((ch * mdx + sh * mdy).astype(np.float32).ravel())
     f4["inv_e2"] = _inverse((ch * mdy - sh * mdx).astype(np.float32).ravel())
+    # packed row-wise, so that one np.take gathers every table for a batch of segments
+    box4 = np.stack([f4[k] for k in _BOX])
+    rest4 = np.stack([f4[k] for k in _REST])
     return _Path(
         v0=v0,
         vx=vx,
@@ -225,7 +246,8 @@ def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
         table_u=table_u,
         org_u=org_u,
         kseg=line.kseg,
-        f4=f4,
+        box4=box4,
+        rest4=rest4,
     )
 
 
@@ -320,23 +342,25 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     # ~1e-5 m, far below what EPS resolves. Box tests get a 1 mm margin so that rounding
     # never rejects a real contact.
     f4 = np.float32
-    tab = path.f4
-
-    def per_nk(name: str) -> np.ndarray:
-        return tab[name].take(nk)
-
     v0t_c = path.v0[cn] * t[ctt]
     c4 = np.stack([uc, wc, pu + 1e-3, pw + 1e-3, qx, qy, fc, fs, pa, pb, v0t_c]).astype(f4)
 
-    def per_cand(j: int) -> np.ndarray:
-        return c4[j].take(owner)
-
-    hit = np.abs(per_cand(0) - per_nk("u_mid")) <= per_cand(2) + per_nk("u_half")
-    hit &= np.abs(per_cand(1) - per_nk("w_mid")) <= per_cand(3) + per_nk("w_half")
+    box = np.take(path.box4, nk, axis=1)
+    near = np.take(c4[:4], owner, axis=1)
+    hit = np.abs(near[0] - box[0]) <= near[2] + box[1]
+    hit &= np.abs(near[1] - box[2]) <= near[3] + box[3]
     sel = np.flatnonzero(hit)
     if sel.size == 0:
         return empty
     owner, nk = owner[sel], nk[sel]
+    seg_tab = dict(zip(_REST, np.take(path.rest4, nk, axis=1), strict=True))
+    cand = np.take(c4[4:], owner, axis=1)
+
+    def per_nk(name: str) -> np.ndarray:
+        return seg_tab[name]
+
+    def per_cand(j: int) -> np.ndarray:  # j indexes c4's rows
+        return cand[j - 4]
 
     # exact arc-length interval on each segment (separating axes, linear in sigma): on each
     # axis the projection p(sigma) = -(p0 + sigma q) must satisfy |p| <= r, i.e. sigma in
