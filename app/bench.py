@@ -42,6 +42,7 @@ TARGETS = {
     "observe": 5.0,  # sensor model + spawn points + phantom prediction, median per step
     "metrics+verdict 1000x30x4": 10.0,
     "step": 15.0,  # full closed-loop step, median
+    "real_time_factor": 10.0,  # each bundled scenario, at least
 }
 
 # Limits that make the ego react to blind spots in every bundled scenario.
@@ -96,6 +97,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     sizes_n = (100, 300, 1000) if quick else (100, 300, 1000, 3000)
     sizes_p = (1, 2, 4) if quick else (1, 2, 4, 8)
     repeat = 5 if quick else 20
+    loop_runs = 1 if quick else 3
     work = len(names) * 2 + len(sizes_n) + len(sizes_p) + len(metric_names()) + 1
     bar = Progress(work, "bench") if progress else None
 
@@ -114,9 +116,13 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         cfg = SimConfig(
             thresholds=Thresholds.from_mapping(BENCH_THRESHOLDS), max_time=6.0 if quick else None
         )
-        t0 = time.perf_counter()
-        run = simulate(world, cfg)
-        wall = time.perf_counter() - t0
+        # the median of a few runs: single runs on a shared 2-core machine scatter by 30 %
+        walls = []
+        for _ in range(loop_runs):
+            t0 = time.perf_counter()
+            run = simulate(world, cfg)
+            walls.append(time.perf_counter() - t0)
+        wall = float(np.median(walls))
         tick(f"{name}")
         for f in run.frames:
             for k, v in f.timings.items():
@@ -141,6 +147,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
                 "steps": len(run.frames),
                 "simulated_s": round(sim_time, 2),
                 "wall_s": round(wall, 3),
+                "wall_runs_s": [round(w, 3) for w in walls],
                 "real_time_factor": round(sim_time / wall, 1) if wall > 0 else None,
                 "wall_with_recording_s": round(wall + rec_s, 3),
                 "real_time_factor_with_recording": round(sim_time / (wall + rec_s), 1),
@@ -286,6 +293,15 @@ def format_report(res: dict[str, Any]) -> str:
             f"{r['scenario']:30}{r['steps']:6}{r['simulated_s']:7.1f}{r['wall_s']:8.2f}"
             f"{r['real_time_factor']:7.1f}{r['real_time_factor_with_recording']:9.1f}"
             f"{r['recording_mb']:8.2f}  {r['outcome']}"
+        )
+    runs = len(res["closed_loop"][0].get("wall_runs_s", [1])) if res["closed_loop"] else 0
+    out.append(f"  (wall: median of {runs} run(s) per scenario, without writing the recording)")
+    rtf = [r["real_time_factor"] for r in res["closed_loop"] if r["real_time_factor"]]
+    if rtf:
+        met = sum(v >= TARGETS["real_time_factor"] for v in rtf)
+        out.append(
+            f"real-time factor >= {TARGETS['real_time_factor']:g}: lowest {min(rtf):.1f}, "
+            f"met by {met} of {len(rtf)} scenarios"
         )
     out.append("")
     out.append(
