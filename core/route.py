@@ -119,10 +119,7 @@ class ReferencePath:
         the ends the path is extended along its end tangents."""
         s = np.asarray(s, dtype=np.float64)
         sc = np.clip(s, self.s[0], self.s[-1])
-        hu = self._heading_unwrapped
-        x = np.interp(sc, self.s, self.xy[:, 0])
-        y = np.interp(sc, self.s, self.xy[:, 1])
-        h = np.interp(sc, self.s, hu)
+        x, y, h = self._pose(sc)
         over = s - sc
         x = x + over * np.cos(h)
         y = y + over * np.sin(h)

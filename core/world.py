@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from .metrics.geometry import rect_corners
 from .types import AgentType, _arr
 
 
@@ -151,22 +152,12 @@ class Obstacle:
 
 def rectangles(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length, width) -> np.ndarray:
     """(K,) oriented rectangles centred at (x, y) (each (K,)), as shapely polygons."""
-    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
-    hl, hw = np.asarray(length) / 2.0, np.asarray(width) / 2.0
-    lx = np.array([1.0, -1.0, -1.0, 1.0]) * np.reshape(hl, (-1, 1))
-    ly = np.array([1.0, 1.0, -1.0, -1.0]) * np.reshape(hw, (-1, 1))
-    px = np.asarray(x)[:, None] + lx * c - ly * s
-    py = np.asarray(y)[:, None] + lx * s + ly * c
-    return shapely.polygons(np.stack([px, py], axis=-1))
+    return shapely.polygons(rect_corners(np.asarray(x), np.asarray(y), heading, length, width))
 
 
 def rectangle(x: float, y: float, heading: float, length: float, width: float) -> shapely.Polygon:
     """Oriented rectangle centred at (x, y)."""
-    c, s = np.cos(heading), np.sin(heading)
-    hl, hw = length / 2.0, width / 2.0
-    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    rot = np.array([[c, -s], [s, c]])
-    return shapely.Polygon(local @ rot.T + np.array([x, y]))
+    return rectangles(np.array([x]), np.array([y]), np.array([heading]), length, width)[0]
 
 
 @dataclass(frozen=True)

@@ -72,14 +72,6 @@ def _lookup(table: np.ndarray, origin: np.ndarray, rows: np.ndarray, q: np.ndarr
     return table[rows, j]
 
 
-def _axis(lo, hi, p0, inv_q, r):
-    """Narrow [lo, hi] to sigma with |p0 + sigma q| <= r (inv_q = 1/q, huge when q = 0)."""
-    centre = -p0 * inv_q
-    half = r * np.abs(inv_q)
-    np.maximum(lo, centre - half, out=lo)
-    np.minimum(hi, centre + half, out=hi)
-
-
 def _inverse(q: np.ndarray) -> np.ndarray:
     """1/q with q = 0 mapped to a huge value of the same sign: the interval test then
     yields everything or nothing, as it should for a projection that does not move."""
@@ -112,35 +104,6 @@ def _segment_of(starts: np.ndarray, q: np.ndarray, side: str) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _Path:
-    """Per-trajectory path data: vertices (N, T+1) incl. the extension, arc lengths s at the
-    vertices, segment lengths/directions/headings (N, T), chord frame and segment boxes."""
-
-    v0: np.ndarray
-    vx: np.ndarray
-    vy: np.ndarray
-    s: np.ndarray
-    seg: np.ndarray
-    mdx: np.ndarray
-    mdy: np.ndarray
-    ch: np.ndarray
-    sh: np.ndarray
-    ux: np.ndarray
-    uy: np.ndarray
-    mono: np.ndarray
-    eu_max: np.ndarray
-    u_lo: np.ndarray
-    u_hi: np.ndarray
-    w_lo: np.ndarray
-    w_hi: np.ndarray
-    table_u: np.ndarray
-    org_u: np.ndarray
-    kseg: np.ndarray  # (N, T) segment of the coasting pose at each step
-    box4: np.ndarray  # (len(_BOX), N*T) float32 per-segment box tables
-    rest4: np.ndarray  # (len(_REST), N*T) float32 per-segment tables for the intervals
-
-
-@dataclass(frozen=True)
 class _Polyline:
     """The braking path of every trajectory: start speed v0 (N,), vertices vx, vy (N, T+1)
     incl. the extension, arc lengths s (N, T+1), segment lengths seg and unit directions
@@ -154,6 +117,27 @@ class _Polyline:
     mdx: np.ndarray
     mdy: np.ndarray
     kseg: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Path:
+    """What the exact interval search needs beyond the polyline: chord frame (ux, uy) and
+    monotonicity per trajectory, swept segment boxes, the arc-length lookup table and the
+    packed per-segment float32 tables."""
+
+    line: _Polyline
+    ux: np.ndarray
+    uy: np.ndarray
+    mono: np.ndarray
+    eu_max: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    w_lo: np.ndarray
+    w_hi: np.ndarray
+    table_u: np.ndarray
+    org_u: np.ndarray
+    box4: np.ndarray  # (len(_BOX), N*T) float32 per-segment box tables
+    rest4: np.ndarray  # (len(_REST), N*T) float32 per-segment tables for the intervals
 
 
 def _polyline(al: Aligned) -> _Polyline:
@@ -178,7 +162,7 @@ def _polyline(al: Aligned) -> _Polyline:
 
 
 def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
-    v0, vx, vy, s, seg, mdx, mdy = (line.v0, line.vx, line.vy, line.s, line.seg, line.mdx, line.mdy)
+    vx, vy, s, seg, mdx, mdy = line.vx, line.vy, line.s, line.seg, line.mdx, line.mdy
     ch, sh = al.ec, al.es
     # chord frame per trajectory (u along, w across); u is monotone for ordinary paths
     cx, cy = vx[:, -1] - vx[:, 0], vy[:, -1] - vy[:, 0]
@@ -226,15 +210,7 @@ def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
     box4 = np.stack([f4[k] for k in _BOX])
     rest4 = np.stack([f4[k] for k in _REST])
     return _Path(
-        v0=v0,
-        vx=vx,
-        vy=vy,
-        s=s,
-        seg=seg,
-        mdx=mdx,
-        mdy=mdy,
-        ch=ch,
-        sh=sh,
+        line=line,
         ux=ux,
         uy=uy,
         mono=mono,
@@ -245,7 +221,6 @@ def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
         w_hi=w_hi,
         table_u=table_u,
         org_u=org_u,
-        kseg=line.kseg,
         box4=box4,
         rest4=rest4,
     )
@@ -307,8 +282,8 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     cpi, ctt = np.divmod(rem, steps)
     pt = cpi * steps + ctt
     ux, uy = path.ux[cn], path.uy[cn]
-    qx = al.px.ravel()[pt] - path.vx[cn, 0]
-    qy = al.py.ravel()[pt] - path.vy[cn, 0]
+    qx = al.px.ravel()[pt] - path.line.vx[cn, 0]
+    qy = al.py.ravel()[pt] - path.line.vy[cn, 0]
     uc = qx * ux + qy * uy
     wc = qy * ux - qx * uy
     fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
@@ -327,7 +302,7 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     k_lo = np.where(mono, k_lo, 0)
     k_hi = np.where(mono, k_hi, steps - 1)
     nt = cn * steps + ctt
-    k_hi = np.minimum(k_hi, path.kseg.ravel()[nt])
+    k_hi = np.minimum(k_hi, path.line.kseg.ravel()[nt])
     count = np.maximum(k_hi - k_lo + 1, 0)
     total = int(count.sum())
     empty = (np.zeros(0, np.int64),) * 4 + (np.zeros(0),) * 2
@@ -342,7 +317,7 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
     # ~1e-5 m, far below what EPS resolves. Box tests get a 1 mm margin so that rounding
     # never rejects a real contact.
     f4 = np.float32
-    v0t_c = path.v0[cn] * t[ctt]
+    v0t_c = path.line.v0[cn] * t[ctt]
     c4 = np.stack([uc, wc, pu + 1e-3, pw + 1e-3, qx, qy, fc, fs, pa, pb, v0t_c]).astype(f4)
 
     box = np.take(path.box4, nk, axis=1)
@@ -468,7 +443,7 @@ def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
 
     # arc-length interval -> deceleration interval (s_b decreases monotonically with a);
     # arc lengths beyond v0 t (float32) are reached by coasting: exactly v0 t
-    rv0, rt = path.v0[cn[r_own]], t[ctt[r_own]]
+    rv0, rt = path.line.v0[cn[r_own]], t[ctt[r_own]]
     reach = rv0 * rt
     r_s2 = np.where(r_s2 >= reach.astype(f4), reach, r_s2)
     still = reach <= 0.0
@@ -523,8 +498,8 @@ def _required(al: Aligned, line: _Polyline, rows: np.ndarray, a: float, b: float
     # steps of those (trajectory, prediction) rows whose phantom box meets the path's box
     rn, rp = rows // p, rows % p
     pt = rp[:, None] * steps + np.arange(steps)[None, :]
-    qx = al.px.ravel()[pt] - path.vx[rn, :1]
-    qy = al.py.ravel()[pt] - path.vy[rn, :1]
+    qx = al.px.ravel()[pt] - path.line.vx[rn, :1]
+    qy = al.py.ravel()[pt] - path.line.vy[rn, :1]
     ux, uy = path.ux[rn, None], path.uy[rn, None]
     uc, wc = qx * ux + qy * uy, qy * ux - qx * uy
     fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
