@@ -16,7 +16,7 @@ import numpy as np
 
 from .phantoms import PhantomConfig, RouteCache, predict
 from .route import ReferencePath
-from .sensor import BoundaryView, SensorConfig, SensorModel, Visibility
+from .sensor import BoundaryView, SensorConfig, SensorModel, Shadows, Visibility
 from .spawn import LaneSamples, SpawnConfig, SpawnPoints, find_spawn_points
 from .types import EgoState, ObstacleSet, PhantomPredictions
 from .world import RoadMap
@@ -62,18 +62,18 @@ class Observer:
         ego: EgoState,
         obstacles: ObstacleSet,
         boundary: BoundaryView | None = None,
-        visibility: Visibility | None = None,
+        shadows: Shadows | None = None,
     ) -> Observation:
         """Visible and occluded areas with `obstacles` (what the ego has detected) as
         occluders, spawn points and phantom predictions for the ego pose.
 
-        `boundary` reuses a boundary view already computed for this pose; `visibility`
-        reuses a whole view computed for this pose with exactly these occluders.
+        `boundary` reuses a boundary view already computed for this pose; `shadows`
+        reuses shadows computed for this pose with these or more occluders (`detect`'s).
         """
         cfg = self.config
         t0 = time.perf_counter()
         origin = ego.xy
-        vis = visibility or self.sensor.view(origin, ego.heading, obstacles, boundary=boundary)
+        vis = self.sensor.view(origin, ego.heading, obstacles, boundary=boundary, shadows=shadows)
         t1 = time.perf_counter()
         s, d, _ = self.ref.to_frenet(origin)
         sp = find_spawn_points(
@@ -99,11 +99,11 @@ class Observer:
 
     def detect(
         self, ego: EgoState, ground_truth: ObstacleSet
-    ) -> tuple[Visibility, BoundaryView, np.ndarray]:
-        """Which ground-truth obstacles the sensor sees from the ego pose: the full
-        visibility with every obstacle occluding, the boundary view (reusable by
-        `observe`), and a (K,) mask of detected obstacles."""
+    ) -> tuple[Shadows, BoundaryView, np.ndarray]:
+        """Which ground-truth obstacles the sensor sees from the ego pose: the shadows with
+        every obstacle occluding, the boundary view (both reusable by `observe`), and a
+        (K,) mask of detected obstacles."""
         bv = self.sensor.boundary_view(ego.xy, ego.heading)
-        vis = self.sensor.view(ego.xy, ego.heading, ground_truth, boundary=bv)
-        mask = np.isin(ground_truth.ids, np.asarray(vis.detected, dtype=np.int64))
-        return vis, bv, mask
+        sh = self.sensor.shadows(ego.xy, ego.heading, ground_truth, boundary=bv)
+        mask = np.isin(ground_truth.ids, np.asarray(sh.detected, dtype=np.int64))
+        return sh, bv, mask

@@ -98,6 +98,25 @@ class Visibility:
         return self.shadows[int(hit[0])] if hit.size else EMPTY
 
 
+@dataclass(frozen=True)
+class Shadows:
+    """The occluding obstacles seen from one pose, before the area polygons are built.
+
+    origin (2,); ids (K,) of the obstacles within range; footprints (K,) and regions (K,)
+    object arrays: each footprint and the road-independent region it hides (footprint
+    excluded, up to beyond the range); union: the union of the regions;
+    visible_fraction (K,) and detected as in Visibility.
+    """
+
+    origin: np.ndarray
+    ids: np.ndarray
+    footprints: np.ndarray
+    regions: np.ndarray
+    union: BaseGeometry
+    visible_fraction: np.ndarray
+    detected: tuple[int, ...]
+
+
 def _boundary_edges(area: BaseGeometry) -> np.ndarray:
     """(E, 2, 2) segments of every ring (exteriors and holes) of a (multi)polygon."""
     rings = []
@@ -239,20 +258,73 @@ class SensorModel:
             poly = shapely.make_valid(poly)
         return poly
 
+    def shadows(
+        self,
+        origin: np.ndarray,
+        heading: float,
+        obstacles: ObstacleSet,
+        boundary: BoundaryView | None = None,
+        reuse: Shadows | None = None,
+    ) -> Shadows:
+        """The obstacles' shadows and which obstacles the sensor detects, without the
+        visible / occluded area polygons (detection needs only these).
+
+        `boundary`: a boundary view of the same pose to reuse. `reuse`: shadows computed
+        from the same pose for a set of obstacles that contains these ones (with the same
+        footprints): their shadow regions are taken over instead of being rebuilt.
+        """
+        bv = boundary if boundary is not None else self.boundary_view(origin, heading)
+        return self._shadows(bv, obstacles, reuse)
+
     def view(
         self,
         origin: np.ndarray,
         heading: float,
         obstacles: ObstacleSet,
         boundary: BoundaryView | None = None,
+        shadows: Shadows | None = None,
     ) -> Visibility:
         """Visible and occluded areas from a sensor pose, with `obstacles` as occluders.
 
         Pass a `boundary` view computed for the same pose to reuse it (the closed loop
-        evaluates ground truth and the detected subset from one pose).
+        evaluates ground truth and the detected subset from one pose), and `shadows` of
+        the same pose for these or more obstacles (see `shadows`).
         """
-        cfg = self.config
         bv = boundary if boundary is not None else self.boundary_view(origin, heading)
+        sh = self._shadows(bv, obstacles, shadows)
+        if not sh.ids.size or bv.in_range.is_empty:
+            return Visibility(
+                bv.origin,
+                bv.heading,
+                bv.in_range,
+                bv.visible,
+                EMPTY,
+                bv.occluded,
+                sh.ids,
+                tuple(EMPTY for _ in sh.ids),
+                sh.visible_fraction,
+                sh.detected,
+                bv.visible,
+            )
+        fp_union = shapely.union_all(sh.footprints)
+        occ_obst = _polygonal(shapely.intersection(bv.visible, sh.union))
+        visible = _polygonal(shapely.difference(bv.visible, shapely.union(sh.union, fp_union)))
+        return Visibility(
+            bv.origin,
+            bv.heading,
+            bv.in_range,
+            visible,
+            occ_obst,
+            bv.occluded,
+            sh.ids,
+            tuple(shapely.intersection(sh.regions, bv.visible)),
+            sh.visible_fraction,
+            sh.detected,
+            bv.visible,
+        )
+
+    def _shadows(self, bv: BoundaryView, obstacles: ObstacleSet, reuse: Shadows | None):
+        cfg = self.config
         o = bv.origin
         if obstacles.n:
             dist = np.hypot(obstacles.x - o[0], obstacles.y - o[1])
@@ -261,50 +333,34 @@ class SensorModel:
         else:
             near = np.zeros(0, int)
         ids = obstacles.ids[near]
-        fps = [obstacles.footprints[i] for i in near]
+        fps = np.empty(len(near), dtype=object)
+        fps[:] = [obstacles.footprints[i] for i in near]
         if bv.in_range.is_empty or not len(near):
-            return Visibility(
-                o,
-                bv.heading,
-                bv.in_range,
-                bv.visible,
-                EMPTY,
-                bv.occluded,
-                ids,
-                tuple(EMPTY for _ in near),
-                np.zeros(len(near)),
-                (),
-                bv.visible,
-            )
-        hulls = _shadow_hulls(o, fps, cfg.radius)
-        fp_arr = np.array(fps, dtype=object)
-        shadows_full = shapely.difference(hulls, fp_arr)
-        shadow_union = shapely.union_all(shadows_full)
-        fp_union = shapely.union_all(fp_arr)
-        occ_obst = _polygonal(shapely.intersection(bv.visible, shadow_union))
-        visible = _polygonal(shapely.difference(bv.visible, shapely.union(shadow_union, fp_union)))
+            return Shadows(o, ids, fps, fps.copy(), EMPTY, np.zeros(len(near)), ())
+        if reuse is not None and not np.array_equal(reuse.origin, o):
+            raise ValueError("shadows to reuse were computed from another pose")
+        if reuse is not None and np.array_equal(reuse.ids, ids):
+            return reuse
+        regions = np.empty(len(near), dtype=object)
+        known = np.zeros(len(near), bool)
+        if reuse is not None:
+            pos = {int(i): j for j, i in enumerate(reuse.ids)}
+            hit = [pos.get(int(i), -1) for i in ids]
+            known = np.array(hit) >= 0
+            regions[known] = reuse.regions[np.array(hit)[known]]
+        if not known.all():
+            todo = np.flatnonzero(~known)
+            hulls = _shadow_hulls(o, list(fps[todo]), cfg.radius)
+            regions[todo] = shapely.difference(hulls, fps[todo])
+        union = shapely.union_all(regions)
         # Detection: an obstacle's own shadow never covers its footprint, so a footprint
         # is seen where it lies in the boundary-visible area outside every shadow.
-        unseen = shapely.union(shadow_union, bv.occluded)
-        seen_region = shapely.difference(bv.in_range, unseen)
-        areas = shapely.area(fp_arr)
-        seen = shapely.area(shapely.intersection(fp_arr, seen_region))
+        seen_region = shapely.difference(bv.in_range, shapely.union(union, bv.occluded))
+        areas = shapely.area(fps)
+        seen = shapely.area(shapely.intersection(fps, seen_region))
         frac = np.where(areas > 0, seen / np.maximum(areas, 1e-12), 0.0)
         detected = tuple(int(i) for i in ids[frac >= cfg.min_visible_fraction])
-        shadows = tuple(shapely.intersection(shadows_full, bv.visible))
-        return Visibility(
-            o,
-            bv.heading,
-            bv.in_range,
-            visible,
-            occ_obst,
-            bv.occluded,
-            ids,
-            shadows,
-            frac,
-            detected,
-            bv.visible,
-        )
+        return Shadows(o, ids, fps, regions, union, frac, detected)
 
 
 def _shadow_hulls(o: np.ndarray, fps: list[BaseGeometry], radius: float) -> np.ndarray:

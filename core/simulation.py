@@ -315,7 +315,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
         t_step = time.perf_counter()
         # Perceive: which ground-truth obstacles does the sensor see?
         t0 = time.perf_counter()
-        vis_gt, bview, mask = observer.detect(ego, gt)
+        shadows_gt, bview, mask = observer.detect(ego, gt)
         detected = gt.subset(mask)
         timings["perceive"] = (time.perf_counter() - t0) * 1e3
         for oid in detected.ids:
@@ -324,10 +324,9 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
                 o = world.obstacle_by_id[int(oid)]
                 if k > 0:
                     events.append(f"{o.role} {oid} detected")
-        # Observe blind spots and phantoms (the ego knows only what it detected).
-        # When the ego detected every occluder in range, its view is the ground truth's.
-        same = set(vis_gt.obstacle_ids.tolist()) <= set(detected.ids.tolist())
-        obs = observer.observe(ego, detected, boundary=bview, visibility=vis_gt if same else None)
+        # Observe blind spots and phantoms (the ego knows only what it detected); the
+        # detected obstacles' shadows are those of the ground-truth pass.
+        obs = observer.observe(ego, detected, boundary=bview, shadows=shadows_gt)
         timings.update(obs.timings)
         preds = obs.predictions if cfg.occlusion else PhantomPredictions.empty(obs.predictions.t)
         # Plan.

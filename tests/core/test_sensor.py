@@ -210,6 +210,33 @@ def test_sensor_inside_an_obstacle_sees_nothing(street) -> None:
     assert area(vis.occluded_obstacles) == pytest.approx(area(vis.in_range) - 8.1, abs=1e-3)
 
 
+def test_reused_shadows_give_the_same_view(street) -> None:
+    """The closed loop computes the ground truth's shadows once and reuses them for the
+    view of the detected subset: the result must equal a fresh view."""
+    obs = obstacles(
+        [
+            (1, 20.0, 0.0, 0.0, 0.0, CAR_L, CAR_W),
+            (2, 35.0, 0.0, 0.0, 0.0, CAR_L, CAR_W),
+            (3, 30.0, 2.5, 0.0, 0.0, CAR_L, CAR_W),
+        ]
+    )
+    sensor = SensorModel(street.road)
+    gt = sensor.shadows(street.ego_xy, 0.0, obs)
+    for keep in ([True, True, True], [True, False, True], [False, True, False]):
+        sub = obs.subset(np.array(keep))
+        reused = sensor.view(street.ego_xy, 0.0, sub, shadows=gt)
+        fresh = sensor.view(street.ego_xy, 0.0, sub)
+        assert reused.obstacle_ids.tolist() == fresh.obstacle_ids.tolist()
+        assert reused.detected == fresh.detected
+        assert np.array_equal(reused.visible_fraction, fresh.visible_fraction)
+        for a, b in ((reused.visible, fresh.visible), (reused.occluded, fresh.occluded)):
+            assert area(a.symmetric_difference(b)) < TINY
+        for a, b in zip(reused.shadows, fresh.shadows, strict=True):
+            assert area(a.symmetric_difference(b)) < TINY
+    with pytest.raises(ValueError, match="another pose"):
+        sensor.view(street.ego_xy + 1.0, 0.0, obs, shadows=gt)
+
+
 def test_config_is_validated() -> None:
     for bad in (dict(radius=0.0), dict(fov=0.0), dict(fov=400.0), dict(min_visible_fraction=0)):
         with pytest.raises(ValueError):
