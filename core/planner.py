@@ -47,6 +47,7 @@ instead of settling for the jerk-free status quo.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -379,17 +380,26 @@ def quartic_coeffs(x0, v0, a0, v1, a1, T) -> tuple[np.ndarray, ...]:
     return x0 + 0 * T, v0 + 0 * T, 0.5 * a0 + 0 * T, c3, c4
 
 
+def _falling(j: int, k: int) -> float:
+    """j (j - 1) ... (j - k + 1): the factor of c_j t^(j-k) in the k-th derivative."""
+    return float(math.perm(j, k))
+
+
 def _poly_eval(c: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ...]:
     """Value and first three derivatives of polynomials with coefficients c (each (N,)) at
     t (N, T)."""
     n = len(c)
-    cs = [np.asarray(ci)[:, None] for ci in c]
+    cs = [np.asarray(ci, dtype=float)[:, None] for ci in c]
     out = []
     for k in range(4):
-        acc = np.zeros_like(t)
-        for j in range(n - 1, k - 1, -1):  # Horner over the (few) coefficients
-            fac = float(np.prod(np.arange(j - k + 1, j + 1))) if k else 1.0
-            acc = acc * t + fac * cs[j]
+        if k >= n:
+            out.append(np.zeros_like(t))
+            continue
+        acc = np.full_like(t, 0.0)
+        acc += _falling(n - 1, k) * cs[n - 1]
+        for j in range(n - 2, k - 1, -1):  # Horner over the (few) coefficients
+            acc *= t
+            acc += _falling(j, k) * cs[j]
         out.append(acc)
     return tuple(out)
 
@@ -552,8 +562,7 @@ def _int_sq(c: tuple[np.ndarray, ...], T: np.ndarray, first: int) -> np.ndarray:
     """Integral over [0, T] of the squared jerk of polynomials whose coefficients from
     degree `first` on are c (each (N,))."""
     # jerk = sum_k q_k t^k with q_k = c_{k+3} (k+3)! / k!
-    q = [np.asarray(ci) * float(np.prod(np.arange(k + 1, k + first + 1))) for k, ci in
-         enumerate(c)]  # fmt: skip
+    q = [np.asarray(ci) * _falling(k + first, first) for k, ci in enumerate(c)]
     out = np.zeros(np.shape(T))
     for i, qi in enumerate(q):
         for j, qj in enumerate(q):
@@ -643,9 +652,8 @@ def feasibility(c: Candidates | TrajectoryBatch, ego: EgoParams, cfg: PlannerCon
     tr = c.traj if isinstance(c, Candidates) else c
     dt = float(tr.t[1] - tr.t[0]) if tr.steps > 1 else cfg.dt
     tol = 1e-9
-    finite = np.ones(tr.n, dtype=bool)
-    for arr in (tr.x, tr.y, tr.heading, tr.v, tr.a, tr.kappa):
-        finite &= np.all(np.isfinite(arr), axis=1)
+    state = np.stack([tr.x, tr.y, tr.heading, tr.v, tr.a, tr.kappa])
+    finite = np.isfinite(state).all(axis=(0, 2))
     a, v, k = tr.a[:, 1:], tr.v[:, 1:], tr.kappa[:, 1:]
     with np.errstate(invalid="ignore"):
         accel = np.all((a >= -ego.max_decel - tol) & (a <= ego.max_accel + tol), axis=1)
