@@ -38,7 +38,7 @@ Costs (each multiplied by its weight; defaults are the paper's baseline weights)
   prediction is NaN are skipped); dimensionless. Weight 0.1.
 - collision_prob: largest collision probability against any detected obstacle over the
   horizon (dimensionless, 0..1): the "cp" metric of core.metrics (1 where it is
-  undefined), or `collision_probability` while that is unavailable. Weight 200.
+  undefined). Weight 200.
 
 State terms are sums over the grid points (not means): with the baseline weights this
 keeps the planner returning to the reference path and accelerating to the desired speed
@@ -54,6 +54,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .metrics import evaluate
 from .route import ReferencePath
 from .types import EgoParams, EgoState, PhantomPredictions, TrajectoryBatch
 
@@ -679,41 +680,6 @@ def _check_grid(tr: TrajectoryBatch, obstacles: PhantomPredictions) -> None:
         )
 
 
-def rectangles_overlap(ax, ay, ah, al, aw, bx, by, bh, bl, bw) -> np.ndarray:
-    """Whether oriented rectangles a and b overlap (separating axis test; touching counts).
-
-    Centres x, y (m), headings (rad), lengths and widths (m); all arguments broadcast.
-    NaN inputs give True (treat as overlapping); mask them out beforehand.
-    """
-    dx, dy = np.subtract(bx, ax), np.subtract(by, ay)
-    ca, sa, cb, sb = np.cos(ah), np.sin(ah), np.cos(bh), np.sin(bh)
-    cr = np.abs(ca * cb + sa * sb)  # |cos(bh - ah)|
-    sr = np.abs(ca * sb - sa * cb)  # |sin(bh - ah)|
-    hla, hwa = np.multiply(al, 0.5), np.multiply(aw, 0.5)
-    hlb, hwb = np.multiply(bl, 0.5), np.multiply(bw, 0.5)
-    sep = np.abs(dx * ca + dy * sa) > hla + hlb * cr + hwb * sr
-    sep |= np.abs(-dx * sa + dy * ca) > hwa + hlb * sr + hwb * cr
-    sep |= np.abs(dx * cb + dy * sb) > hlb + hla * cr + hwa * sr
-    sep |= np.abs(-dx * sb + dy * cb) > hwb + hla * sr + hwa * cr
-    return ~sep
-
-
-def _near_pairs(
-    tr: TrajectoryBatch, obstacles: PhantomPredictions, reach: float | np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Indices (n, p, k) of ego/obstacle/step triples whose centres are at most `reach`
-    (m; scalar or (P, T)) apart with the obstacle present, and the (N,) mask of
-    candidates with non-finite poses (which count as colliding)."""
-    present = np.isfinite(obstacles.x) & np.isfinite(obstacles.y) & np.isfinite(obstacles.heading)
-    dx = obstacles.x[None] - tr.x[:, None]
-    dy = obstacles.y[None] - tr.y[:, None]
-    with np.errstate(invalid="ignore"):
-        near = (dx * dx + dy * dy <= np.square(reach)) & present[None]
-    n, p, k = np.nonzero(near)
-    bad = ~np.all(np.isfinite(tr.x) & np.isfinite(tr.y) & np.isfinite(tr.heading), axis=1)
-    return n, p, k, bad
-
-
 def collision_free(
     c: Candidates | TrajectoryBatch,
     obstacles: PhantomPredictions | None,
@@ -724,76 +690,17 @@ def collision_free(
     """(N,) True where the ego rectangle (enlarged by `margin` m on each side) overlaps
     no obstacle's predicted rectangle (nominal length x width) at any grid step. Steps
     where an obstacle's prediction is NaN are skipped; candidates with NaN states count
-    as colliding. Uses the "ttc" metric of core.metrics (inf = no contact) when it is
-    available and margin is 0, else the planner's own separating-axis test."""
+    as colliding. Uses the "ttc" metric of core.metrics (inf = no contact); a `table`
+    from `obstacle_table` is reused when the margin is 0."""
     tr = c.traj if isinstance(c, Candidates) else c
     if obstacles is None or obstacles.n == 0:
         return np.ones(tr.n, dtype=bool)
     _check_grid(tr, obstacles)
-    if margin == 0.0:
-        ttc = _metric_column(tr, obstacles, ego, "ttc", table)
-        if ttc is not None:
-            return np.isposinf(ttc)  # NaN (undefined trajectory) counts as colliding
-    el, ew = ego.length + 2 * margin, ego.width + 2 * margin
-    reach = 0.5 * (np.hypot(el, ew) + np.hypot(obstacles.length, obstacles.width))[:, None]
-    n, p, k, bad = _near_pairs(tr, obstacles, reach)
-    hit = rectangles_overlap(
-        tr.x[n, k], tr.y[n, k], tr.heading[n, k], el, ew,
-        obstacles.x[p, k], obstacles.y[p, k], obstacles.heading[p, k],
-        obstacles.length[p], obstacles.width[p],
-    )  # fmt: skip
-    colliding = bad.copy()
-    colliding[n[hit]] = True
-    return ~colliding
-
-
-def _erf(x: np.ndarray) -> np.ndarray:
-    """Error function (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7)."""
-    s = np.sign(x)
-    x = np.abs(x)
-    t = 1.0 / (1.0 + 0.3275911 * x)
-    y = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027
-            + t * 1.061405429))))  # fmt: skip
-    return s * (1.0 - y * np.exp(-x * x))
-
-
-def collision_probability(
-    tr: TrajectoryBatch, obstacles: PhantomPredictions, ego: EgoParams
-) -> np.ndarray:
-    """(N,) largest probability over obstacles and steps that an obstacle overlaps the ego.
-
-    Approximation: the obstacle centre is Gaussian (its cov) and, in the ego frame, must
-    fall inside the ego rectangle grown by the obstacle's extent along the ego axes; the
-    correlation between the ego axes is ignored. Zero covariance gives the (slightly
-    conservative) deterministic overlap. Only used while core.metrics has no "cp"
-    (which inflates the ego by a disc of the obstacle's area instead).
-    """
-    cov = obstacles.cov
-    sig = np.sqrt(np.maximum(cov[..., 0, 0] + cov[..., 1, 1], 0.0))
-    sig = np.where(np.isfinite(sig), sig, 0.0)
-    reach = 0.5 * (np.hypot(ego.length, ego.width) + np.hypot(obstacles.length, obstacles.width))
-    n, p, k, bad = _near_pairs(tr, obstacles, reach[:, None] + 6.0 * sig)  # beyond: p < 1e-9
-    h = tr.heading[n, k]
-    c, s = np.cos(h), np.sin(h)
-    dx, dy = obstacles.x[p, k] - tr.x[n, k], obstacles.y[p, k] - tr.y[n, k]
-    ux, uy = c * dx + s * dy, -s * dx + c * dy
-    cxx, cxy, cyy = cov[p, k, 0, 0], cov[p, k, 0, 1], cov[p, k, 1, 1]
-    sxx = c * c * cxx + 2 * c * s * cxy + s * s * cyy
-    syy = s * s * cxx - 2 * c * s * cxy + c * c * cyy
-    rel = obstacles.heading[p, k] - h
-    ac, as_ = np.abs(np.cos(rel)), np.abs(np.sin(rel))
-    lo, wo = obstacles.length[p] / 2, obstacles.width[p] / 2
-    hx = ego.length / 2 + ac * lo + as_ * wo
-    hy = ego.width / 2 + as_ * lo + ac * wo
-    rt2 = np.sqrt(2.0)
-    sx = np.sqrt(np.maximum(sxx, 1e-12)) * rt2
-    sy = np.sqrt(np.maximum(syy, 1e-12)) * rt2
-    px = 0.5 * (_erf((hx - ux) / sx) - _erf((-hx - ux) / sx))
-    py = 0.5 * (_erf((hy - uy) / sy) - _erf((-hy - uy) / sy))
-    out = np.zeros(tr.n)
-    np.maximum.at(out, n, np.where(np.isfinite(px * py), px * py, 1.0))
-    out[bad] = 1.0  # NaN ego states: certain collision
-    return out
+    if margin != 0.0:
+        ego = replace(ego, length=ego.length + 2 * margin, width=ego.width + 2 * margin)
+        table = None
+    ttc = _metric_column(tr, obstacles, ego, "ttc", table)
+    return np.isposinf(ttc)  # NaN (undefined trajectory) counts as colliding
 
 
 def _present_only(
@@ -849,29 +756,17 @@ def obstacle_table(
     tr = c.traj if isinstance(c, Candidates) else c
     if obstacles is None or obstacles.n == 0:
         return None
-    from .metrics import evaluate
-
     return evaluate(tr, _present_only(obstacles, tr, ego), ego, names=["ttc", "cp"])
 
 
 def _metric_column(
     tr: TrajectoryBatch, obstacles: PhantomPredictions, ego: EgoParams, name: str, table=None
-) -> np.ndarray | None:
+) -> np.ndarray:
     """Column `name` of core.metrics.evaluate against the obstacles (NaN where the
-    metrics call a trajectory undefined), or None while core.metrics has no evaluate.
-    A `table` from `obstacle_table` is used as it is."""
+    metrics call a trajectory undefined); a `table` from `obstacle_table` is used as it is."""
     if table is not None and name in table.names:
         return np.asarray(table.column(name), dtype=float)
-    try:
-        from .metrics import evaluate
-    except ImportError:
-        return None
-    try:
-        table = evaluate(tr, _present_only(obstacles), ego, names=[name])
-    except ValueError as e:
-        if "unknown metric" in str(e):
-            return None
-        raise
+    table = evaluate(tr, _present_only(obstacles), ego, names=[name])
     return np.asarray(table.column(name), dtype=float)
 
 
@@ -938,8 +833,6 @@ def costs(
         near[np.isnan(near)] = 0.0  # steps at which an obstacle is absent
         raw["distance_obstacles"] = near.sum(axis=(1, 2))
         cp = _metric_column(tr, obstacles, ego, "cp", table)
-        if cp is None:
-            cp = collision_probability(tr, obstacles, ego)
         raw["collision_prob"] = np.where(np.isnan(cp), 1.0, cp)  # undefined: assume the worst
     weights = {
         "jerk_lat": cfg.w_jerk_lat,

@@ -146,3 +146,17 @@ def test_many_near_pairs_exercise_every_pruning_branch():
     np.testing.assert_allclose(table.column("dce"), dist.reshape(2, -1).min(axis=1), atol=1e-7)
     np.testing.assert_array_equal(table.column("ttc"), first_time(dist <= 1e-12, traj.t))
     np.testing.assert_array_equal(table.column("wttc"), first_time(occ_hit, traj.t))
+
+
+def test_separating_axis_with_a_rotated_square():
+    """A 1 m square turned 45 deg reaches 0.7071 m along x from its centre; the ego's
+    front face is at x = 2.25."""
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
+    reach = 2.25 + np.sqrt(0.5)
+    hit = rect_overlap(reach - 0.01, 0.0, 1.0, 0.0, 2.25, 0.9, c, s, 0.5, 0.5)
+    miss = rect_overlap(reach + 0.01, 0.0, 1.0, 0.0, 2.25, 0.9, c, s, 0.5, 0.5)
+    assert hit and not miss
+    # Corner to corner: a bounding-box test would overlap, the rectangles do not.
+    corner = rect_overlap(1.75, 1.75, 1.0, 0.0, 1.0, 1.0, c, s, 1.0, 1.0)
+    assert not corner  # its edge x + y = 3.5 - 1.414 = 2.086 passes beyond the corner (1, 1)
+    assert rect_overlap(1.6, 1.6, 1.0, 0.0, 1.0, 1.0, c, s, 1.0, 1.0)

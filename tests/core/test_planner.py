@@ -43,24 +43,6 @@ def tight_right() -> ReferencePath:
     return ReferencePath.from_polyline(np.vstack([a, b[1:], c[1:]]))
 
 
-def _has_metrics() -> bool:
-    try:
-        from occluscope.core.metrics import evaluate  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.fixture(params=["metrics", "own"])
-def backend(request, monkeypatch):
-    """Run obstacle tests with core.metrics (cp, ttc) and with the planner's fallback."""
-    if request.param == "metrics" and not _has_metrics():
-        pytest.skip("core.metrics has no evaluate yet")
-    if request.param == "own":
-        monkeypatch.setattr(pl, "_metric_column", lambda *a, **k: None)
-    return request.param
-
-
 def on_circle(phi: float, d: float = 0.0) -> tuple[float, float, float]:
     """Point at angle phi along the circle, d to the left (towards the centre)."""
     r = R - d
@@ -372,24 +354,7 @@ def test_cost_terms_against_closed_forms(line):
     np.testing.assert_allclose(cost.total, total)
 
 
-def test_collision_probability_one_sigma():
-    """A point obstacle at the ego centre with sigma = half length / half width: the
-    probability is 0.6827^2 (one sigma on each axis)."""
-    t = np.zeros(1)
-    o = np.zeros((1, 1))
-    tr = TrajectoryBatch(t=t, x=o, y=o, heading=o, v=o, a=o)
-    pred = parked(t, 0.0, 0.0, length=1e-9, width=1e-9)
-    cov = np.zeros((1, 1, 2, 2))
-    cov[..., 0, 0], cov[..., 1, 1] = 2.25**2, 0.9**2
-    pred = PhantomPredictions(**{**pred.__dict__, "cov": cov})
-    p = pl.collision_probability(tr, pred, EGO)
-    assert p[0] == pytest.approx(0.682689**2, abs=1e-5)
-    # Deterministic: inside -> 1, clear of the ego -> 0.
-    assert pl.collision_probability(tr, parked(t, 2.5, 0.0, length=1.0, width=1.0), EGO)[0] == 1
-    assert pl.collision_probability(tr, parked(t, 3.0, 1.5, length=1.0, width=1.0), EGO)[0] == 0
-
-
-def test_obstacle_costs_penalise_the_trajectory_through_a_parked_car(line, backend):
+def test_obstacle_costs_penalise_the_trajectory_through_a_parked_car(line):
     cfg = pl.PlannerConfig()
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 10.0, 0.0))
     c = pl.sample(line, fs, cfg)
@@ -437,7 +402,7 @@ def test_obstacle_table_skips_only_obstacles_out_of_reach(line):
 # --------------------------------------------------------------------------- collisions
 
 
-def test_collision_free_flags_the_sample_driving_through_a_parked_car(line, backend):
+def test_collision_free_flags_the_sample_driving_through_a_parked_car(line):
     cfg = pl.PlannerConfig()
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 10.0, 0.0))
     c = pl.sample(line, fs, cfg)
@@ -453,7 +418,7 @@ def test_collision_free_flags_the_sample_driving_through_a_parked_car(line, back
     assert pl.collision_free(c, None, EGO).all()
 
 
-def test_collision_ignores_steps_where_the_obstacle_is_gone(line, backend):
+def test_collision_ignores_steps_where_the_obstacle_is_gone(line):
     cfg = pl.PlannerConfig()
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 10.0, 0.0))
     c = pl.sample(line, fs, cfg)
@@ -462,19 +427,6 @@ def test_collision_ignores_steps_where_the_obstacle_is_gone(line, backend):
     x[:, 10:] = np.nan  # leaves the map after 1 s, before the ego gets there
     car = PhantomPredictions(**{**car.__dict__, "x": x})
     assert pl.collision_free(c, car, EGO)[c.index_of(0.0, 10.0, 3.0)]
-
-
-def test_separating_axis_with_a_rotated_square():
-    """A 1 m square turned 45 deg reaches 0.7071 m along x from its centre; the ego's
-    front face is at x = 2.25."""
-    reach = 2.25 + np.sqrt(0.5)
-    hit = pl.rectangles_overlap(0, 0, 0, 4.5, 1.8, reach - 0.01, 0.0, np.pi / 4, 1.0, 1.0)
-    miss = pl.rectangles_overlap(0, 0, 0, 4.5, 1.8, reach + 0.01, 0.0, np.pi / 4, 1.0, 1.0)
-    assert hit and not miss
-    # Corner to corner: a bounding-box test would overlap, the rectangles do not.
-    corner = pl.rectangles_overlap(0, 0, 0, 2.0, 2.0, 1.75, 1.75, np.pi / 4, 2.0, 2.0)
-    assert not corner  # its edge x + y = 3.5 - 1.414 = 2.086 passes beyond the corner (1, 1)
-    assert pl.rectangles_overlap(0, 0, 0, 2.0, 2.0, 1.6, 1.6, np.pi / 4, 2.0, 2.0)
 
 
 # --------------------------------------------------------------------------- the funnel
@@ -520,7 +472,7 @@ def test_emergency_stop_brakes_at_max_decel(line):
     np.testing.assert_allclose(tr.y[0], 0.4, atol=1e-9)
 
 
-def test_plan_runs_the_funnel(line, backend):
+def test_plan_runs_the_funnel(line):
     cfg = pl.PlannerConfig()
     ego_state = EgoState(10.0, 0.0, 0.0, 10.0, 0.0)
     p = pl.plan(line, ego_state, EGO, cfg)
@@ -545,7 +497,7 @@ def test_plan_runs_the_funnel(line, backend):
     assert p4.trajectory.v[0, -1] == 0.0
 
 
-def test_three_thousand_samples(line, backend):
+def test_three_thousand_samples(line):
     cfg = pl.PlannerConfig(n_t=8, n_v=25, n_d=15)
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 8.0, 0.0))
     p = pl.plan(line, fs, EGO, cfg, obstacles=parked(cfg.t, [40.0, 60.0], [0.0, -2.0]))
@@ -576,7 +528,7 @@ def test_standstill_keeps_pose_and_can_wait(line):
     np.testing.assert_allclose(stop.v, 0.0, atol=1e-12)
 
 
-def test_collision_margin_and_vanished_obstacles(line, backend):
+def test_collision_margin_and_vanished_obstacles(line):
     cfg = pl.PlannerConfig()
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 10.0, 0.0))
     c = pl.sample(line, fs, cfg)
