@@ -185,23 +185,33 @@ def _contact_mask(ctx: Context, pa: np.ndarray, pb: np.ndarray, known: np.ndarra
         mask |= known
     idx = np.flatnonzero((pr.d2 <= near) & ~mask)
     if idx.size:
-        steps = al.steps
-        n, p, t = _decode(idx, al.p, steps)
-        et = n * steps + t
-        pt = p * steps + t
-        mask.ravel()[idx] = rect_overlap(
-            pr.dx.ravel()[idx],
-            pr.dy.ravel()[idx],
-            al.ec.ravel()[et],
-            al.es.ravel()[et],
-            a,
-            b,
-            al.pc.ravel()[pt],
-            al.ps.ravel()[pt],
-            pa.ravel()[pt],
-            pb.ravel()[pt],
-        )
+        mask.ravel()[idx] = _rect_pairs(ctx, idx, rect_overlap, pa, pb)
     return mask
+
+
+def _rect_pairs(ctx: Context, idx: np.ndarray, kernel, pa: np.ndarray, pb: np.ndarray):
+    """A rectangle kernel of geometry.py (rect_overlap, rect_distance) at the flat
+    (n, p, t) indices idx: ego poses against phantom rectangles of half-sides pa, pb
+    (P, T)."""
+    al = ctx.al
+    pr: Pairs = ctx.get("pairs")
+    steps = al.steps
+    n, p, t = _decode(idx, al.p, steps)
+    et = n * steps + t
+    pt = p * steps + t
+    a, b = _ego_half(al)
+    return kernel(
+        pr.dx.ravel()[idx],
+        pr.dy.ravel()[idx],
+        al.ec.ravel()[et],
+        al.es.ravel()[et],
+        a,
+        b,
+        al.pc.ravel()[pt],
+        al.ps.ravel()[pt],
+        pa.ravel()[pt],
+        pb.ravel()[pt],
+    )
 
 
 @intermediate("contact", requires=("pairs",))
@@ -256,20 +266,13 @@ def _closest(ctx: Context) -> Closest:
     dist = np.full((n, p, steps), np.inf)
     idx = np.flatnonzero(cand)
     if idx.size:
-        ni, pi, ti = _decode(idx, p, steps)
-        et = ni * steps + ti
-        pt = pi * steps + ti
-        dist.ravel()[idx] = rect_distance(
-            pr.dx.ravel()[idx],
-            pr.dy.ravel()[idx],
-            al.ec.ravel()[et],
-            al.es.ravel()[et],
-            a,
-            b,
-            al.pc.ravel()[pt],
-            al.ps.ravel()[pt],
-            pa[pi],
-            pb[pi],
+        shape = (p, steps)
+        dist.ravel()[idx] = _rect_pairs(
+            ctx,
+            idx,
+            rect_distance,
+            np.broadcast_to(pa[:, None], shape),
+            np.broadcast_to(pb[:, None], shape),
         )
     # earliest step first, then lowest prediction index, among equal distances
     by_time = dist.transpose(0, 2, 1).reshape(n, steps * p)
