@@ -293,22 +293,12 @@ class SensorModel:
         bv = boundary if boundary is not None else self.boundary_view(origin, heading)
         sh = self._shadows(bv, obstacles, shadows)
         if not sh.ids.size or bv.in_range.is_empty:
-            return Visibility(
-                bv.origin,
-                bv.heading,
-                bv.in_range,
-                bv.visible,
-                EMPTY,
-                bv.occluded,
-                sh.ids,
-                tuple(EMPTY for _ in sh.ids),
-                sh.visible_fraction,
-                sh.detected,
-                bv.visible,
-            )
-        fp_union = shapely.union_all(sh.footprints)
-        occ_obst = _polygonal(shapely.intersection(bv.visible, sh.union))
-        visible = _polygonal(shapely.difference(bv.visible, shapely.union(sh.union, fp_union)))
+            visible, occ_obst, hidden = bv.visible, EMPTY, tuple(EMPTY for _ in sh.ids)
+        else:
+            fp_union = shapely.union_all(sh.footprints)
+            occ_obst = _polygonal(shapely.intersection(bv.visible, sh.union))
+            visible = _polygonal(shapely.difference(bv.visible, shapely.union(sh.union, fp_union)))
+            hidden = tuple(shapely.intersection(sh.regions, bv.visible))
         return Visibility(
             bv.origin,
             bv.heading,
@@ -317,7 +307,7 @@ class SensorModel:
             occ_obst,
             bv.occluded,
             sh.ids,
-            tuple(shapely.intersection(sh.regions, bv.visible)),
+            hidden,
             sh.visible_fraction,
             sh.detected,
             bv.visible,
