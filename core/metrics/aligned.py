@@ -28,6 +28,9 @@ _MASS = {
 }
 
 
+_UNPROTECTED = np.array([int(k) for k in AgentType if k.unprotected])
+
+
 def obstacle_mass(kind: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
     """(P,) mass in kg per AgentType code; cars and static obstacles use the car formula."""
     kind = np.asarray(kind)
@@ -40,8 +43,7 @@ def obstacle_mass(kind: np.ndarray, length: np.ndarray, width: np.ndarray) -> np
 
 def unprotected(kind: np.ndarray) -> np.ndarray:
     """(P,) True for vulnerable road users."""
-    codes = [int(k) for k in AgentType if k.unprotected]
-    return np.isin(np.asarray(kind), codes)
+    return np.isin(np.asarray(kind), _UNPROTECTED)
 
 
 def common_steps(trajs: TrajectoryBatch, preds: PhantomPredictions) -> int:
