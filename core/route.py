@@ -53,6 +53,34 @@ def _smooth(xy: np.ndarray, sigma_pts: float) -> np.ndarray:
     return out
 
 
+_BLOCK = 16  # segments per block of to_frenet's nearest-segment search
+
+
+def _run_starts(a: np.ndarray) -> np.ndarray:
+    """(K,) True where a run of equal values of a (K,) begins."""
+    new = np.empty(a.shape, dtype=bool)
+    if a.size:
+        new[0] = True
+        np.not_equal(a[1:], a[:-1], out=new[1:])
+    return new
+
+
+def _segment_blocks(xy: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Bounding discs of runs of _BLOCK consecutive segments of the polyline xy (M, 2):
+    centres x, y, radii, first segment and segment count per block."""
+    m = len(xy) - 1
+    start = np.arange(0, m, _BLOCK)
+    count = np.minimum(start + _BLOCK, m) - start
+    # each block's vertices: start .. start + count (inclusive), padded with its last one
+    width = min(_BLOCK, m)
+    k = np.minimum(start[:, None] + np.arange(width + 1)[None], (start + count)[:, None])
+    vx, vy = xy[k, 0], xy[k, 1]
+    cx = 0.5 * (vx.min(axis=1) + vx.max(axis=1))
+    cy = 0.5 * (vy.min(axis=1) + vy.max(axis=1))
+    rad = np.sqrt(np.max((vx - cx[:, None]) ** 2 + (vy - cy[:, None]) ** 2, axis=1))
+    return cx, cy, rad, start, count
+
+
 @dataclass(frozen=True)
 class ReferencePath:
     """A resampled reference path.
@@ -81,6 +109,12 @@ class ReferencePath:
         hu = _arr("heading", np.unwrap(self.heading))
         object.__setattr__(self, "_heading_unwrapped", hu)
         object.__setattr__(self, "_heading_rate", np.diff(hu) / np.diff(self.s))
+        abx, aby = np.diff(xy[:, 0]), np.diff(xy[:, 1])
+        ab2 = abx * abx + aby * aby
+        inv_ab2 = 1.0 / np.where(ab2 > 0.0, ab2, 1.0)
+        segments = (xy[:-1, 0], xy[:-1, 1], abx, aby, inv_ab2, np.sqrt(ab2))
+        object.__setattr__(self, "_segments", segments)
+        object.__setattr__(self, "_blocks", _segment_blocks(xy))
 
     @staticmethod
     def from_polyline(
@@ -145,32 +179,53 @@ class ReferencePath:
         pts = np.asarray(xy, dtype=np.float64)
         shape = pts.shape[:-1]
         pts = pts.reshape(-1, 2)
-        ax, ay = self.xy[:-1, 0], self.xy[:-1, 1]
-        abx, aby = np.diff(self.xy[:, 0]), np.diff(self.xy[:, 1])
-        ab2 = abx * abx + aby * aby
-        inv_ab2 = 1.0 / np.where(ab2 > 0.0, ab2, 1.0)
-        seglen = np.sqrt(ab2)
-        last = len(ab2) - 1
+        ax, ay, abx, aby, inv_ab2, seglen = self._segments
+        last = len(ax) - 1
+        bcx, bcy, brad, bstart, bcount = self._blocks
         s_out = np.empty(len(pts))
         d_out = np.empty(len(pts))
         inside = np.empty(len(pts), dtype=bool)
         for i in range(0, len(pts), chunk):  # chunks bound memory, not a per-point loop
             px, py = pts[i : i + chunk, 0], pts[i : i + chunk, 1]
-            apx = px[:, None] - ax[None]
-            apy = py[:, None] - ay[None]
-            u = (apx * abx + apy * aby) * inv_ab2
+            # Blocks of segments whose bounding disc may hold the nearest point: nearer
+            # than the best upper bound over all blocks (plus rounding slack). Every other
+            # segment is farther than the nearest one, so the choice (the first segment of
+            # smallest distance) is the same as over all segments.
+            dbx = px[:, None] - bcx[None]
+            dby = py[:, None] - bcy[None]
+            db = np.sqrt(dbx * dbx + dby * dby)
+            ub = np.min(db + brad[None], axis=1)
+            qb, kb = np.nonzero(db - brad[None] <= (ub + 1e-6 * (1.0 + ub))[:, None])
+            cnt = bcount[kb]
+            total = int(cnt.sum())
+            q = np.repeat(qb, cnt)
+            j = np.repeat(bstart[kb] - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
+            apx = px[q] - ax[j]
+            apy = py[q] - ay[j]
+            u = (apx * abx[j] + apy * aby[j]) * inv_ab2[j]
             uc = np.clip(u, 0.0, 1.0)
-            fx = apx - uc * abx
-            fy = apy - uc * aby
+            fx = apx - uc * abx[j]
+            fy = apy - uc * aby[j]
             dist2 = fx * fx + fy * fy
-            j = np.argmin(dist2, axis=1)
-            q = np.arange(len(px))
-            uj = u[q, j]
-            cross = abx[j] * apy[q, j] - aby[j] * apx[q, j]
-            s_out[i : i + chunk] = self.s[j] + np.clip(uj, 0, 1) * seglen[j]
-            d_out[i : i + chunk] = np.sign(cross) * np.sqrt(dist2[q, j])
-            before = (j == 0) & (uj < 0)
-            after = (j == last) & (uj > 1)
+            jb = np.zeros(len(px), dtype=np.int64)  # no candidate (NaN point): segment 0
+            if total:
+                new = _run_starts(q)
+                best = np.minimum.reduceat(dist2, np.flatnonzero(new))
+                at_min = np.flatnonzero(dist2 == best[np.cumsum(new) - 1])
+                first = at_min[_run_starts(q[at_min])]
+                jb[q[first]] = j[first]
+            # the chosen segment's values, by the same arithmetic as above
+            apx = px - ax[jb]
+            apy = py - ay[jb]
+            uj = (apx * abx[jb] + apy * aby[jb]) * inv_ab2[jb]
+            ucj = np.clip(uj, 0.0, 1.0)
+            fx = apx - ucj * abx[jb]
+            fy = apy - ucj * aby[jb]
+            cross = abx[jb] * apy - aby[jb] * apx
+            s_out[i : i + chunk] = self.s[jb] + np.clip(uj, 0, 1) * seglen[jb]
+            d_out[i : i + chunk] = np.sign(cross) * np.sqrt(fx * fx + fy * fy)
+            before = (jb == 0) & (uj < 0)
+            after = (jb == last) & (uj > 1)
             inside[i : i + chunk] = ~(before | after)
         # The nearest point on the polyline is the foot of a segment's normal, but
         # to_cartesian offsets along the normal of the heading interpolated between

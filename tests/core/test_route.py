@@ -134,6 +134,36 @@ def test_frenet_xy_round_trip_vectorised() -> None:
     assert np.abs(ref.to_cartesian(s, d) - pts).max() < 1e-3
 
 
+@FAST
+@given(seed=st.integers(0, 2**31 - 1), spread=st.sampled_from([0.5, 5.0, 40.0]))
+def test_block_pruned_projection_equals_the_search_over_every_segment(seed, spread) -> None:
+    """to_frenet searches only blocks of segments that can hold the nearest one; with a
+    single block (every segment) the results must be the same, bit for bit, also for
+    points far away, near the path's self-approaches and non-finite ones."""
+    import occluscope.core.route as route
+
+    rng = np.random.default_rng(seed)
+    th = np.linspace(-np.pi / 2, 1.8 * np.pi, 700)  # more than a full turn: paths meet
+    xy = np.column_stack([(20 + 2 * th) * np.cos(th), (20 + 2 * th) * np.sin(th)])
+    pruned = ReferencePath.from_polyline(xy)
+    block = route._BLOCK
+    try:
+        route._BLOCK = 10**9
+        every = ReferencePath.from_polyline(xy)
+    finally:
+        route._BLOCK = block
+    assert len(every._blocks[0]) == 1 < len(pruned._blocks[0])
+    pts = np.vstack(
+        [
+            rng.choice(pruned.xy, 300) + rng.normal(0.0, spread, (300, 2)),
+            [[np.nan, 0.0], [np.inf, 1.0], [0.0, 0.0]],
+        ]
+    )
+    with np.errstate(invalid="ignore"):
+        for a, b in zip(pruned.to_frenet(pts, chunk=97), every.to_frenet(pts), strict=True):
+            assert np.array_equal(a, b, equal_nan=True)
+
+
 def test_outside_the_path_ends() -> None:
     ref = ReferencePath.from_polyline(np.array([[0.0, 0.0], [50.0, 0.0]]))
     pts = np.array([[-3.0, 1.0], [-0.01, -4.0], [55.0, -2.0], [50.2, 0.0], [25.0, 3.0], [0, 0]])
