@@ -253,9 +253,13 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
     dist = np.sort(dist)
     idx = idx[dist <= cfg.static_range]
     out = []
-    for i in idx:  # a handful of visible static obstacles per step
-        corners = np.asarray(shapely.get_coordinates(obs.footprints[i]))
-        cs, cd, _ = ref.to_frenet(corners)
+    # every candidate's corners in one projection
+    fps = np.empty(len(idx), dtype=object)
+    fps[:] = [obs.footprints[i] for i in idx]
+    corners, owner = shapely.get_coordinates(fps, return_index=True)
+    cs_all, cd_all, _ = ref.to_frenet(corners)
+    for k, i in enumerate(idx):  # a handful of visible static obstacles per step
+        cs, cd = cs_all[owner == k], cd_all[owner == k]
         # The pedestrian faces across the path: along it, it is `width` wide.
         s_far = float(cs.max()) + cfg.static_gap + ped.width / 2
         if s_far <= ego_s or s_far > ref.length:
