@@ -326,7 +326,8 @@ class SensorModel:
         fps = np.empty(len(near), dtype=object)
         fps[:] = [obstacles.footprints[i] for i in near]
         if bv.in_range.is_empty or not len(near):
-            return Shadows(o, ids, fps, fps.copy(), EMPTY, np.zeros(len(near)), ())
+            hidden_nothing = np.full(len(near), EMPTY, dtype=object)
+            return Shadows(o, ids, fps, hidden_nothing, EMPTY, np.zeros(len(near)), ())
         if reuse is not None and not np.array_equal(reuse.origin, o):
             raise ValueError("shadows to reuse were computed from another pose")
         if reuse is not None and np.array_equal(reuse.ids, ids):
