@@ -673,7 +673,10 @@ def feasibility(c: Candidates | TrajectoryBatch, ego: EgoParams, cfg: PlannerCon
 
 
 def _check_grid(tr: TrajectoryBatch, obstacles: PhantomPredictions) -> None:
-    if obstacles.t.shape != tr.t.shape or not np.allclose(obstacles.t, tr.t):
+    # np.allclose's test without its overhead
+    if obstacles.t.shape != tr.t.shape or not np.all(
+        np.abs(obstacles.t - tr.t) <= 1e-8 + 1e-5 * np.abs(tr.t)
+    ):
         raise ValueError(
             f"obstacle predictions must share the candidates' time grid ({tr.steps} steps "
             f"of {tr.t[1] - tr.t[0] if tr.steps > 1 else 0:.3g} s), got {obstacles.t.shape[0]}"
