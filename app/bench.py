@@ -88,6 +88,25 @@ def _time(fn, repeat: int) -> list[float]:
     return out
 
 
+_PROBE_BIG = np.linspace(0.0, 1.0, 100_000)
+_PROBE_SMALL = np.linspace(0.0, 1.0, 31)
+
+
+def speed_probe() -> float:
+    """ms of a fixed numpy workload (large sin/multiply passes plus a few hundred tiny
+    calls, the two kinds of work a step is made of), best of 3. Sampled through a run, it
+    shows how much the machine's own speed drifted while the numbers were taken."""
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(4):
+            np.sin(_PROBE_BIG) * _PROBE_BIG
+        for _ in range(200):
+            np.sin(_PROBE_SMALL) + _PROBE_SMALL
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
 def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     names = [n for n in scenarios.names() if scenarios.path_of(n).is_file()]
     if not names:
@@ -106,6 +125,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
             bar.advance(note=note)
 
     stages: dict[str, list[float]] = {}
+    probe: list[float] = [speed_probe()]
     loop: list[dict[str, Any]] = []
     frames_for_metrics = []
     tmp = Path(tempfile.mkdtemp(prefix="occluscope-bench-"))
@@ -123,6 +143,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
             run = simulate(world, cfg)
             walls.append(time.perf_counter() - t0)
         wall = float(np.median(walls))
+        probe.append(speed_probe())
         tick(f"{name}")
         for f in run.frames:
             for k, v in f.timings.items():
@@ -149,6 +170,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
                 "wall_s": round(wall, 3),
                 "wall_runs_s": [round(w, 3) for w in walls],
                 "real_time_factor": round(sim_time / wall, 1) if wall > 0 else None,
+                "real_time_factor_best_run": round(sim_time / min(walls), 1),
                 "wall_with_recording_s": round(wall + rec_s, 3),
                 "real_time_factor_with_recording": round(sim_time / (wall + rec_s), 1),
                 "recording_s": round(rec_s, 3),
@@ -191,6 +213,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
                 "valid": int(judge(table, th).valid.sum()),
             }
         )
+        probe.append(speed_probe())
         tick(f"scaling n={n}")
     for p in sizes_p:
         tr, pr, eg = synthetic_case(n=1000, t=30, p=p)
@@ -216,6 +239,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         "scaling_trajectories_ms": scaling_n,
         "scaling_phantoms_ms": scaling_p,
         "closed_loop": loop,
+        "speed_probe_ms": {"samples": [round(v, 3) for v in probe], **_stats(probe)},
         "paper_ms": PAPER,
         "targets_ms": {
             "observe (median per step)": [
@@ -242,8 +266,15 @@ def format_report(res: dict[str, Any]) -> str:
     out = [
         f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}",
         f"scenarios: {', '.join(res['scenarios'])} (limits {res['thresholds']})",
-        "",
     ]
+    pr = res.get("speed_probe_ms")
+    if pr:
+        out.append(
+            f"machine speed probe (fixed numpy work, {len(pr['samples'])} samples through the "
+            f"run): min {pr['min']:.2f}, median {pr['median']:.2f}, max {pr['max']:.2f} ms "
+            f"(slowest / fastest = {pr['max'] / pr['min']:.2f})"
+        )
+    out.append("")
     out.append(f"{'stage [ms]':24}{'min':>9}{'p25':>9}{'median':>9}{'p75':>9}{'max':>9}  paper")
     for k, s in res["stages_ms"].items():
         out.append(
@@ -285,17 +316,20 @@ def format_report(res: dict[str, Any]) -> str:
     )
     out.append("")
     out.append(
-        f"{'closed loop':30}{'steps':>6}{'sim s':>7}{'wall s':>8}{'RTF':>7}"
+        f"{'closed loop':30}{'steps':>6}{'sim s':>7}{'wall s':>8}{'RTF':>7}{'best':>6}"
         f"{'RTF+rec':>9}{'rec MB':>8}  outcome"
     )
     for r in res["closed_loop"]:
         out.append(
             f"{r['scenario']:30}{r['steps']:6}{r['simulated_s']:7.1f}{r['wall_s']:8.2f}"
-            f"{r['real_time_factor']:7.1f}{r['real_time_factor_with_recording']:9.1f}"
-            f"{r['recording_mb']:8.2f}  {r['outcome']}"
+            f"{r['real_time_factor']:7.1f}{r['real_time_factor_best_run']:6.1f}"
+            f"{r['real_time_factor_with_recording']:9.1f}{r['recording_mb']:8.2f}  {r['outcome']}"
         )
     runs = len(res["closed_loop"][0].get("wall_runs_s", [1])) if res["closed_loop"] else 0
-    out.append(f"  (wall: median of {runs} run(s) per scenario, without writing the recording)")
+    out.append(
+        f"  (wall, RTF: median of {runs} run(s) per scenario, best: the fastest run; "
+        "without writing the recording)"
+    )
     rtf = [r["real_time_factor"] for r in res["closed_loop"] if r["real_time_factor"]]
     if rtf:
         met = sum(v >= TARGETS["real_time_factor"] for v in rtf)

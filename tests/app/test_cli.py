@@ -141,3 +141,9 @@ def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert [x["trajectories"] for x in doc["scaling_trajectories_ms"]] == [100, 300, 1000]
     assert doc["closed_loop"] and all(x["real_time_factor"] > 0 for x in doc["closed_loop"])
+    assert all(x["real_time_factor_best_run"] >= x["real_time_factor"] for x in doc["closed_loop"])
+    # one probe before the runs, one after each scenario and each scaling size
+    probe = doc["speed_probe_ms"]
+    assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 3
+    assert 0 < probe["min"] <= probe["median"] <= probe["max"]
+    assert "machine speed probe" in r.stdout
