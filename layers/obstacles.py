@@ -30,6 +30,10 @@ def _boxes(name: str, obs: ObstacleSet, idx: np.ndarray, color, opacity: float) 
 
 
 def obstacle_label(kind: int, oid: int) -> str:
+    """Scene label: the id, with the kind for road users (parked cars stand close
+    together; their kind is in the colour key and the Step tab)."""
+    if AgentType(int(kind)) == AgentType.STATIC:
+        return str(int(oid))
     return f"{AgentType(int(kind)).label} {int(oid)}"
 
 

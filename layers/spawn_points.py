@@ -17,6 +17,7 @@ KIND_COLORS = {
     SpawnKind.DYNAMIC: PHANTOM,  # behind moving obstacles
 }
 MAX_LABELS = 24
+LABEL_OFFSET = np.array([0.0, 1.5])  # m
 
 
 def kind_colors(kind: np.ndarray) -> np.ndarray:
@@ -26,17 +27,26 @@ def kind_colors(kind: np.ndarray) -> np.ndarray:
 
 
 def spawn_label(kind: int, agent: int, cause: int) -> str:
+    """Full description: agent, kind of blind spot and what casts it."""
     where = SpawnKind(int(kind)).label
     who = AgentType(int(agent)).label
     src = "road boundary" if int(cause) < 0 else f"obstacle {int(cause)}"
     return f"{who}, {where} ({src})"
 
 
+def spawn_tag(kind: int, agent: int) -> str:
+    """Short scene label (spawn points sit beside the obstacles' own labels; the full
+    description, spawn_label, is in the inspector's Step tab)."""
+    who = AgentType(int(agent)).label
+    return f"phantom {who}" + (" (turn)" if SpawnKind(int(kind)) == SpawnKind.TURN else "")
+
+
 def spawn_drawables(spawn: SpawnPoints) -> list[Drawable]:
     xy = np.column_stack([spawn.x, spawn.y]).reshape(-1, 2)
     n = min(spawn.n, MAX_LABELS)
-    texts = tuple(spawn_label(spawn.kind[i], spawn.agent[i], spawn.cause[i]) for i in range(n))
+    texts = tuple(spawn_tag(spawn.kind[i], spawn.agent[i]) for i in range(n))
     return [
         Points("spawn_points/points", xy, kind_colors(spawn.kind), size=0.8, z=Z_SPAWN),
-        Labels("spawn_points/labels", xy[:n], texts, z=Z_SPAWN + 0.05),
+        # set off above the point (map +y) so they do not sit on the occluder's own label
+        Labels("spawn_points/labels", xy[:n] + LABEL_OFFSET, texts, z=Z_SPAWN + 0.05),
     ]
