@@ -246,6 +246,53 @@ def failed_limits(frame, index: int, limits: dict[str, float]) -> list[str]:
     return out
 
 
+def legend_html() -> str:
+    """Colour key of the scene (the paper's palette), as small HTML swatches."""
+    from occluscope.core.spawn import SpawnKind
+    from occluscope.layers import drawables as d
+    from occluscope.layers.spawn_points import KIND_COLORS
+
+    def hx(c) -> str:
+        return "#" + "".join(f"{round(255 * v):02x}" for v in c)
+
+    items = [
+        (d.VISIBLE, "visible area"),
+        (d.OCCLUDED_OBSTACLE, "occluded by obstacles"),
+        (d.OCCLUDED_BOUNDARY, "occluded by road boundaries"),
+        (d.EGO, "ego and its reference path"),
+        (d.OBSTACLE, "detected obstacle"),
+        (d.HIDDEN, "hidden ground truth (not detected)"),
+        (d.PHANTOM, "phantom, its predictions and uncertainty"),
+        (KIND_COLORS[SpawnKind.STATIC], "spawn point behind a static obstacle"),
+        (KIND_COLORS[SpawnKind.TURN], "spawn point behind a turn"),
+        (d.CHOSEN, "chosen trajectory"),
+        (d.hex_color("FFD400"), "candidate picked in Inspect"),
+        (d.VALID, "valid candidate"),
+        (d.INVALID_OCCLUSION, "rejected by an occlusion limit"),
+        (d.COLLIDING, "collides with a detected obstacle"),
+        (d.INFEASIBLE, "infeasible candidate"),
+        (d.GOAL, "goal"),
+    ]
+    rows = "".join(
+        f'<div style="display:flex;align-items:center;gap:6px;font-size:12px;line-height:18px">'
+        f'<span style="display:inline-block;width:14px;height:10px;background:{hx(c)};'
+        f'border:1px solid #555"></span>{text}</div>'
+        for c, text in items
+    )
+    return f'<div style="padding:2px 0 6px 0"><b style="font-size:12px">Colours</b>{rows}</div>'
+
+
+def blind_spots(spawn, limit: int = 6) -> str:
+    """The spawn points in words (agent, kind of blind spot, what casts it)."""
+    from occluscope.layers.spawn_points import spawn_label
+
+    if spawn.n == 0:
+        return "none"
+    texts = [spawn_label(spawn.kind[i], spawn.agent[i], spawn.cause[i]) for i in range(spawn.n)]
+    more = f"; and {len(texts) - limit} more" if len(texts) > limit else ""
+    return "; ".join(texts[:limit]) + more
+
+
 def cost_ranks(cost: np.ndarray) -> np.ndarray:
     """order[r] = candidate index of rank r (cheapest first, NaN costs last)."""
     c = np.where(np.isfinite(cost), cost, np.inf)
@@ -263,19 +310,23 @@ def fmt(v: float | None, digits: int = 3) -> str:
     return f"{v:.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
 
 
-def route_bounds(world, reference, margin: float = 10.0) -> tuple[float, float, float, float]:
-    """Bounds (xmin, ymin, xmax, ymax) of the ego's route: the reference path from the
-    ego's start to the goal, plus a margin."""
+def route_bounds(
+    world, reference, margin: float = 10.0, ahead: float = 60.0
+) -> tuple[float, float, float, float]:
+    """Bounds (xmin, ymin, xmax, ymax) of the start of the ego's route: the reference path
+    from the ego's start towards the goal, at most `ahead` m of it (a long street would
+    otherwise be framed as a thin strip), plus a margin."""
     p = world.problem
     start = np.array([p.x, p.y])
     pts = [start[None, :]]
     goal = None
+    goal_box = None
     g = p.goal
     if g.area is not None and not g.area.is_empty:
         c = g.area.centroid
         goal = np.array([c.x, c.y])
         b = g.area.bounds
-        pts.append(np.array([b[:2], b[2:]]))
+        goal_box = np.array([b[:2], b[2:]])
     elif g.lanelets and g.lanelets[0] in world.road.lanelets:
         c = world.road.lanelets[g.lanelets[0]].polygon.centroid
         goal = np.array([c.x, c.y])
@@ -286,10 +337,16 @@ def route_bounds(world, reference, margin: float = 10.0) -> tuple[float, float, 
             i1 = int(np.argmin(np.linalg.norm(xy - goal, axis=1)))
         else:
             i1 = int(np.searchsorted(np.asarray(reference.s), reference.s[i0] + 50.0))
+        s_ref = np.asarray(reference.s)
+        if abs(s_ref[min(i1, len(xy) - 1)] - s_ref[i0]) > ahead:  # goal out of the window
+            goal_box = None
+            i1 = int(np.searchsorted(s_ref, s_ref[i0] + (ahead if i1 >= i0 else -ahead)))
         lo, hi = sorted((i0, min(i1, len(xy) - 1)))
         pts.append(xy[lo : hi + 1])
     elif goal is not None:
         pts.append(goal[None, :])
+    if goal_box is not None:
+        pts.append(goal_box)
     pts = np.vstack(pts)
     mn, mx = pts.min(0) - margin, pts.max(0) + margin
     return (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
@@ -363,6 +420,8 @@ class Inspector:
         self.pick = 0
         self.playing = False
         self.speed = 1.0
+        self.follow = False  # camera follows the ego
+        self.notice: str | None = None  # the last input that had to be corrected
         # Produced state.
         self.runs: OrderedDict[RunKey, Any] = OrderedDict()
         self.worlds: OrderedDict[str, Any] = OrderedDict()
@@ -426,7 +485,7 @@ class Inspector:
         )
         self.h_scenario.on_update(lambda _: self._on_scenario())
         self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
-        self.h_step.on_update(lambda _: self._on_step())
+        self.h_step.on_update(lambda e: self._on_step(e.client))
         self.h_play = gui.add_button("Play")
         self.h_play.on_click(lambda _: self.toggle_play())
         self.h_stepper = gui.add_button_group("Step", ("◀ back", "forward ▶"))
@@ -448,14 +507,14 @@ class Inspector:
                 self.h_enable[name] = gui.add_checkbox(f"Limit {name}", name in self.limits)
                 self.h_value[name] = gui.add_slider(label, lo, hi, st, val)
                 self.h_enable[name].on_update(lambda _: self._on_thresholds())
-                self.h_value[name].on_update(lambda _: self._on_thresholds())
+                self.h_value[name].on_update(lambda e: self._on_thresholds(e.client))
         with tabs.add_tab("Step"):
             self.h_facts = gui.add_markdown("")
         with tabs.add_tab("Inspect"):
             self.h_pick_mode = gui.add_dropdown("Pick by", ("rank", "index"), initial_value="rank")
             self.h_pick = gui.add_number("Candidate", 0, min=0, step=1)
             self.h_pick_mode.on_update(lambda _: self._on_pick())
-            self.h_pick.on_update(lambda _: self._on_pick())
+            self.h_pick.on_update(lambda e: self._on_pick(e.client))
             self.h_inspect = gui.add_markdown("")
         with tabs.add_tab("Run"):
             x = np.array([0.0, 1.0])
@@ -477,6 +536,7 @@ class Inspector:
             self.h_save.on_click(lambda _: self.save_recording())
             self.h_saved = gui.add_markdown("")
         with tabs.add_tab("Layers"):
+            self.h_legend = gui.add_html(legend_html())
             self.h_layer: dict[str, Any] = {}
             for name in self.layer_names:
                 h = gui.add_checkbox(LAYER_LABELS.get(name, name), True)
@@ -484,6 +544,8 @@ class Inspector:
                 self.h_layer[name] = h
             self.h_hidden = gui.add_checkbox("Hidden ground truth", True)
             self.h_hidden.on_update(lambda _: self._on_hidden())
+            self.h_follow = gui.add_checkbox("Camera follows ego", False)
+            self.h_follow.on_update(lambda _: self._on_follow())
 
     # ----------------------------------------------------------------- callbacks
 
@@ -504,7 +566,7 @@ class Inspector:
             self.h_scenario.value = name
         self.refresh()
 
-    def _on_step(self) -> None:
+    def _on_step(self, client=None) -> None:
         if getattr(self._quiet, "on", False):
             return
         try:
@@ -514,7 +576,19 @@ class Inspector:
         if not math.isfinite(step):  # a hostile or broken client: ignore it
             return
         with self._lock:
+            last = max(self._n_frames() - 1, 0)
+            done = self.live is None or self.live.key[0] != self.scenario
             self.step = int(np.clip(round(step), 0, 10**9))
+            # beyond the frames computed so far is fine while a run is still streaming
+            bad = step < 0 or (done and step > last and self._n_frames() > 0)
+            self.notice = (
+                f"Timestep: {step:g} is outside 0..{last}, showing {min(self.step, last)}"
+                if bad
+                else None
+            )
+            note = self.notice
+        if note:
+            self._notify(client, note)
         self.refresh()
 
     def step_by(self, d: int) -> None:
@@ -538,10 +612,10 @@ class Inspector:
         with self._lock:
             self.speed = SPEEDS.get(self.h_speed.value, 1.0)
 
-    def _on_thresholds(self) -> None:
+    def _on_thresholds(self, client=None) -> None:
         if getattr(self._quiet, "on", False):
             return
-        limits, fixed = {}, {}
+        limits, fixed, why = {}, {}, []
         # Read the controls and store the limits in one critical section: callbacks run
         # on viser's thread pool, and one that read the controls before a newer change
         # must not store its stale reading after the newer callback (latest wins).
@@ -559,10 +633,14 @@ class Inspector:
                 )
                 if ok != v:
                     fixed[name] = ok
+                    label = f"{name} {'max' if name in MAXIMA else 'min'}"
+                    shown = "not a number" if math.isnan(v) else f"{v:g} is outside {lo:g}..{hi:g}"
+                    why.append(f"{label}: {shown}, using {ok:g}")
                 if self.h_enable[name].value:
                     limits[name] = ok
             self.limits = limits
             self.occlusion = bool(self.h_occlusion.value)
+            self.notice = "; ".join(why) or None
             self._adopt_cached()
             self._wake.notify_all()
         if fixed:  # show every client the value actually used
@@ -572,7 +650,19 @@ class Inspector:
                     self.h_value[name].value = v
             finally:
                 self._quiet.on = False
+        if why:
+            self._notify(client, "; ".join(why))
         self.refresh()
+
+    def _notify(self, client, text: str) -> None:
+        """Tell the client that sent a value (all clients if unknown) how it was corrected;
+        the status line shows it too."""
+        targets = [client] if client is not None else list(self.server.get_clients().values())
+        for c in targets:
+            try:
+                c.add_notification("Input corrected", text, auto_close_seconds=8.0, color="yellow")
+            except Exception:  # noqa: BLE001 - a gone client must not break the server
+                pass
 
     def set_limits(self, limits: dict[str, float], occlusion: bool | None = None) -> None:
         """Programmatic threshold change (as if typed into the page)."""
@@ -594,13 +684,41 @@ class Inspector:
             self.show_hidden = bool(self.h_hidden.value)
         self.refresh()
 
-    def _on_pick(self) -> None:
+    def _on_pick(self, client=None) -> None:
+        if getattr(self._quiet, "on", False):
+            return
         with self._lock:
             self.pick_mode = self.h_pick_mode.value
             try:
-                self.pick = max(0, int(self.h_pick.value))
+                raw = float(self.h_pick.value)
             except (TypeError, ValueError):
-                self.pick = 0
+                raw = math.nan
+            frame = self._snapshot()["frame"]
+            n = frame.candidates.n if frame is not None else 0
+            pick = int(round(raw)) if math.isfinite(raw) else 0
+            ok = int(np.clip(pick, 0, max(n - 1, 0)))
+            self.pick = ok
+            self.notice = None
+            if ok != raw:
+                what = (
+                    f"{raw:g} is outside 0..{max(n - 1, 0)}"
+                    if math.isfinite(raw)
+                    else "not a number"
+                )
+                self.notice = f"Candidate: {what}, showing {ok}"
+            note = self.notice
+        if note:
+            self._notify(client, note)
+            self._quiet.on = True
+            try:
+                self.h_pick.value = ok  # the field shows the candidate actually shown
+            finally:
+                self._quiet.on = False
+        self.refresh()
+
+    def _on_follow(self) -> None:
+        with self._lock:
+            self.follow = bool(self.h_follow.value)
         self.refresh()
 
     def _on_connect(self, client) -> None:
@@ -897,6 +1015,8 @@ class Inspector:
             "failed": self.failed.get(want),
             "pick_mode": self.pick_mode,
             "pick": self.pick,
+            "follow": self.follow,
+            "notice": self.notice,
             "show_hidden": self.show_hidden,
             "layers": dict(self.layers_visible),
             "playing": self.playing,
@@ -927,6 +1047,8 @@ class Inspector:
                     self._static_for = sig
                     self._camera = route_bounds(world, s["reference"])
                     self._apply_camera()
+            if frame is not None and s["follow"]:
+                self._follow(frame.ego.x, frame.ego.y)
             if frame is not None:
                 # One batched scene call per drawable, one draw per layer and frame.
                 for layer, ds in frame_drawables(frame, s["source_cfg"]).items():
@@ -956,6 +1078,18 @@ class Inspector:
         if s["pick_mode"] == "rank":
             return int(cost_ranks(np.asarray(frame.cost, dtype=float))[k])
         return k
+
+    def _follow(self, x: float, y: float) -> None:
+        """Centre every client's camera on (x, y), keeping its height (zoom) and angle."""
+        for client in self.server.get_clients().values():
+            try:
+                cam = client.camera
+                # viser moves look_at with the position: one shift pans the whole view
+                shift = np.array([x - cam.look_at[0], y - cam.look_at[1], 0.0])
+                with client.atomic():
+                    cam.position = np.asarray(cam.position) + shift
+            except Exception:  # noqa: BLE001 - a camera hint must never break a client
+                pass
 
     def _apply_camera(self) -> None:
         from occluscope.layers.viser_sink import frame_camera
@@ -1029,6 +1163,8 @@ class Inspector:
             )
         if s["error"] and not s["failed"]:
             lines.append(f"**Error:** {s['error']}")
+        if s["notice"]:
+            lines.append(f"**Input corrected:** {s['notice']}")
         return "  \n".join(lines)
 
     def _facts(self, frame, s: dict) -> tuple[str, str]:
@@ -1057,6 +1193,7 @@ class Inspector:
             f"| detected | {det} |",
             f"| hidden (ground truth) | {hid} |",
             f"| spawn points / phantoms | {frame.spawn.n} / {phantoms} |",
+            f"| blind spots | {blind_spots(frame.spawn)} |",
             f"| chosen | #{frame.chosen}, cost {fmt(frame.cost[frame.chosen])} |",
         ]
         cm = frame.chosen_metrics()
@@ -1086,16 +1223,25 @@ class Inspector:
         valid = bool(frame.valid[idx])
         limits = s["limits"] if s["occlusion"] else {}
         failed = failed_limits(frame, idx, limits)
+        n = frame.candidates.n
         lines = [
-            f"candidate **#{idx}** (rank {rank} of {frame.candidates.n} by cost)"
-            + (" · **chosen**" if idx == frame.chosen else ""),
+            f"candidate **#{idx}**, cost rank {rank} of 0..{n - 1} (0 = cheapest)"
+            + (" · **chosen**" if idx == frame.chosen else f" · the planner chose #{frame.chosen}"),
             "",
             f"cost {fmt(frame.cost[idx])} · feasible: {feas_s}"
             f" · collision-free: {'yes' if frame.collision_free[idx] else 'no'}"
-            f" · occlusion-safe: {'yes' if valid else 'no'}",
-            f"end speed {frame.candidates.v[idx, -1]:.2f} m/s",
+            f" · occlusion-safe: {'yes' if valid else 'no'}"
+            f" · end speed {frame.candidates.v[idx, -1]:.2f} m/s",
         ]
-        if frame.metrics is not None:
+        if frame.metrics is None:
+            lines += ["", "occlusion module off: no metrics"]
+        elif not bool(np.asarray(frame.metrics.defined)[idx].any()):
+            why = "infeasible" if not feas else "it collides with a detected obstacle"
+            lines += [
+                "",
+                f"metrics not evaluated: the candidate left the evaluation funnel earlier ({why})",
+            ]
+        else:
             lines += ["", "| metric | value | limit | |", "|---|---|---|---|"]
             for j, name in enumerate(frame.metrics.names):
                 v = float(frame.metrics.values[idx, j])
@@ -1105,9 +1251,7 @@ class Inspector:
                 mark = "**failed**" if name in failed else ""
                 lines.append(f"| {name} | {fmt(v)} | {lim_s} | {mark} |")
             lines.append("")
-            lines.append("failed: " + (", ".join(failed) if failed else "none"))
-        else:
-            lines.append("occlusion module off: no metrics")
+            lines.append("failed limits: " + (", ".join(failed) if failed else "none"))
         return "\n".join(lines)
 
     def _summary(self, s: dict) -> str:

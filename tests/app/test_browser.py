@@ -148,6 +148,34 @@ def test_page_scene_threshold_and_timestep(served):
             b = _stable_canvas(page, 20)
             changed = np.any(np.abs(a - b) > 30, axis=-1).mean()
             assert changed > 0.001, "the canvas did not change when the timestep moved"
+
+            # A value out of range typed into the page is corrected, and the page says so.
+            _type_into(page, "cp max", "-5")
+            page.get_by_text(re.compile(r"cp max: -5 is outside 0\.\.1")).first.wait_for(
+                timeout=15_000
+            )
+            assert insp.h_value["cp"].value == 0.0
+
+            # With "Camera follows ego" the browser's camera is centred on the ego.
+            page.get_by_role("tab", name="Layers").click()
+            page.get_by_label("Camera follows ego").check()
+            deadline = time.monotonic() + 15
+            while not insp.follow and time.monotonic() < deadline:
+                time.sleep(0.1)
+            _type_into(page, "Timestep", "0")
+            deadline = time.monotonic() + 15
+            while insp.step != 0 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            insp.refresh(wait=True)
+            ego = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
+            (client,) = insp.server.get_clients().values()
+            deadline = time.monotonic() + 15  # the page reports its camera back
+            while time.monotonic() < deadline:
+                look = np.asarray(client.camera.look_at)[:2]
+                if np.allclose(look, ego, atol=1e-3):
+                    break
+                time.sleep(0.2)
+            assert np.allclose(look, ego, atol=1e-3), (look, ego)
         finally:
             browser.close()
     assert time.monotonic() - t_start < 150

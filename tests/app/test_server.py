@@ -155,8 +155,60 @@ def test_trajectory_inspector_by_rank_and_index(insp):
     insp.h_pick.value = 2
     insp.refresh(wait=True)
     assert "**#2**" in insp.h_inspect.content
-    assert "failed:" in insp.h_inspect.content
     assert "trajectories/selected" in insp.sink.names
+    # a candidate inside the funnel lists its metrics and failed limits; one rejected
+    # before it (infeasible or colliding) says so instead of a column of n/a
+    insp.refresh(wait=True)
+    frame = insp._snapshot()["frame"]
+    inside = np.flatnonzero(frame.feasible & frame.collision_free)
+    outside = np.flatnonzero(~(frame.feasible & frame.collision_free))
+    assert inside.size and outside.size
+    insp.h_pick.value = int(inside[0])
+    insp.refresh(wait=True)
+    assert "failed limits:" in insp.h_inspect.content
+    insp.h_pick.value = int(outside[0])
+    insp.refresh(wait=True)
+    text = insp.h_inspect.content
+    assert "metrics not evaluated" in text and "| harm |" not in text
+    insp.h_pick.value = 0
+
+
+def test_out_of_range_inputs_are_corrected_with_a_message(insp):
+    assert insp.wait_idle(120)
+    insp.h_value["btn"].value = -5.0
+    insp.refresh(wait=True)
+    assert insp.h_value["btn"].value == 0.0
+    assert "Input corrected:** btn max: -5 is outside 0..3, using 0" in insp.h_status.content
+    insp.h_value["btn"].value = 0.5  # a good value clears the message
+    insp.refresh(wait=True)
+    assert "Input corrected" not in insp.h_status.content
+    n = insp._n_frames()
+    insp.h_step.value = 99999
+    insp.refresh(wait=True)
+    assert f"Timestep: 99999 is outside 0..{n - 1}, showing {n - 1}" in insp.h_status.content
+    insp.h_step.value = 0
+    insp.refresh(wait=True)
+    assert "Input corrected" not in insp.h_status.content
+    insp.h_pick_mode.value = "index"
+    insp.h_pick.value = 99999
+    insp.refresh(wait=True)
+    m = insp._snapshot()["frame"].candidates.n
+    assert insp.h_pick.value == m - 1  # the field shows the candidate actually shown
+    assert f"**#{m - 1}**" in insp.h_inspect.content
+    assert f"Candidate: 99999 is outside 0..{m - 1}" in insp.h_status.content
+    insp.h_pick.value = 0
+
+
+def test_camera_starts_near_the_ego_on_long_streets(insp):
+    from occluscope.app.server import route_bounds
+
+    world = insp.worlds[insp.scenario]
+    ref = insp.refs[insp.scenario]
+    x0, y0, x1, y1 = route_bounds(world, ref)
+    whole = route_bounds(world, ref, ahead=1e9)
+    assert max(x1 - x0, y1 - y0) < max(whole[2] - whole[0], whole[3] - whole[1])
+    p = world.problem
+    assert x0 <= p.x <= x1 and y0 <= p.y <= y1
 
 
 def test_layer_and_hidden_toggles(insp):
