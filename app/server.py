@@ -59,6 +59,7 @@ LAYER_LABELS = {
     "ego": "Ego",
 }
 HIDDEN_NODE = "obstacles/hidden"
+SELECTED_COLOR = (1.0, 0.831, 0.0)  # FFD400, the candidate picked in the Inspect tab
 
 
 def _marker(label: str, color: str) -> dict:
@@ -266,7 +267,7 @@ def legend_html() -> str:
         (KIND_COLORS[SpawnKind.STATIC], "spawn point behind a static obstacle"),
         (KIND_COLORS[SpawnKind.TURN], "spawn point behind a turn"),
         (d.CHOSEN, "chosen trajectory"),
-        (d.hex_color("FFD400"), "candidate picked in Inspect"),
+        (SELECTED_COLOR, "candidate picked in Inspect"),
         (d.VALID, "valid candidate"),
         (d.INVALID_OCCLUSION, "rejected by an occlusion limit"),
         (d.COLLIDING, "collides with a detected obstacle"),
@@ -1059,7 +1060,7 @@ class Inspector:
             self._update_gui(frame, s)
 
     def _draw_selected(self, frame, s) -> None:
-        from occluscope.layers.drawables import Lines, hex_color
+        from occluscope.layers.drawables import Lines
 
         idx = self._picked_index(frame, s)
         if idx is None:
@@ -1067,7 +1068,7 @@ class Inspector:
         else:
             strips = (np.column_stack([frame.candidates.x[idx], frame.candidates.y[idx]]),)
         self.sink.draw(
-            [Lines(SELECTED_NODE, strips, hex_color("FFD400"), width=5.0, z=0.9)], group="selected"
+            [Lines(SELECTED_NODE, strips, SELECTED_COLOR, width=5.0, z=0.9)], group="selected"
         )
 
     def _picked_index(self, frame, s) -> int | None:
