@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -60,6 +61,12 @@ LAYER_LABELS = {
 }
 HIDDEN_NODE = "obstacles/hidden"
 SELECTED_COLOR = (1.0, 0.831, 0.0)  # FFD400, the candidate picked in the Inspect tab
+
+# A camera hint for a page that closed a moment ago is simply dropped; viser warns about it
+# on the console, which tells the user nothing.
+warnings.filterwarnings(
+    "ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning
+)
 
 
 def _marker(label: str, color: str) -> dict:
