@@ -567,6 +567,7 @@ class Inspector:
             if changed:
                 self.step = 0
                 self.playing = False
+                self.notice = None  # a correction of the last scenario's inputs
                 self.scenario_error.pop(name, None)
                 self._adopt_cached()
             self._wake.notify_all()

@@ -197,6 +197,8 @@ def test_out_of_range_inputs_are_corrected_with_a_message(insp):
     assert f"**#{m - 1}**" in insp.h_inspect.content
     assert f"Candidate: 99999 is outside 0..{m - 1}" in insp.h_status.content
     insp.h_pick.value = 0
+    insp.refresh(wait=True)
+    assert "Input corrected" not in insp.h_status.content
 
 
 def test_camera_starts_near_the_ego_on_long_streets(insp):
