@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from occluscope.core import planner as pl
@@ -265,6 +265,8 @@ def test_polynomial_boundary_conditions(b, T):
     dp=st.floats(-0.2, 0.2),
     dpp=st.floats(-0.05, 0.05),
 )
+# rolls 0.3 m forward and back with a 7 degree heading offset (found by hypothesis in CI)
+@example(s0=0.0, v0=1.0, a0=-2.0, d0=0.0, dp=0.125, dpp=0.0)
 def test_samples_meet_their_boundary_conditions(line, s0, v0, a0, d0, dp, dpp):
     fs = pl.FrenetState(s0, v0, a0, d0, dp * v0, dpp * v0**2 + dp * a0, dp, dpp)
     cfg = pl.PlannerConfig(n_v=5)
@@ -288,8 +290,11 @@ def test_samples_meet_their_boundary_conditions(line, s0, v0, a0, d0, dp, dpp):
     np.testing.assert_allclose(c.d_ddot[rows, k][moved], 0.0, atol=1e-7)
     np.testing.assert_allclose(c.s_dot[:, -1], c.v_end, atol=1e-8)
     np.testing.assert_allclose(tr.d[moved, -1], c.d_end[moved], atol=1e-8)
-    # Standing samples keep the offset.
-    np.testing.assert_allclose(tr.d[~moved], d0, atol=1e-2)
+    # Samples that end where they started (some roll forward and back: those reverse and
+    # are infeasible) keep the initial offset and slope along the path, d(s) = d0 + d' x
+    # + d'' x^2 / 2 for x = s - s0 >= 0.
+    x = np.maximum(tr.s[~moved] - s0, 0.0)
+    np.testing.assert_allclose(tr.d[~moved], d0 + dp * x + 0.5 * dpp * x * x, atol=1e-9)
 
 
 # --------------------------------------------------------------------------- feasibility
