@@ -301,6 +301,20 @@ def blind_spots(spawn, limit: int = 6) -> str:
     return "; ".join(texts[:limit]) + more
 
 
+def as_number(raw: Any) -> float:
+    """A control's value as a float; NaN when it is not a number."""
+    try:
+        return float(raw)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def correction(label: str, value: float, lo: float, hi: float, then: str) -> str:
+    """One line on a typed value that had to be corrected (NaN: not a number)."""
+    what = "not a number" if math.isnan(value) else f"{value:g} is outside {lo:g}..{hi:g}"
+    return f"{label}: {what}, {then}"
+
+
 def cost_ranks(cost: np.ndarray) -> np.ndarray:
     """order[r] = candidate index of rank r (cheapest first, NaN costs last)."""
     c = np.where(np.isfinite(cost), cost, np.inf)
@@ -578,10 +592,7 @@ class Inspector:
     def _on_step(self, client=None) -> None:
         if getattr(self._quiet, "on", False):
             return
-        try:
-            step = float(self.h_step.value)
-        except (TypeError, ValueError):
-            step = math.nan
+        step = as_number(self.h_step.value)
         if not math.isfinite(step):  # a hostile or broken client: ignore it
             return
         with self._lock:
@@ -591,7 +602,7 @@ class Inspector:
             # beyond the frames computed so far is fine while a run is still streaming
             bad = step < 0 or (done and step > last and self._n_frames() > 0)
             self.notice = (
-                f"Timestep: {step:g} is outside 0..{last}, showing {min(self.step, last)}"
+                correction("Timestep", step, 0, last, f"showing {min(self.step, last)}")
                 if bad
                 else None
             )
@@ -630,11 +641,7 @@ class Inspector:
         # must not store its stale reading after the newer callback (latest wins).
         with self._lock:
             for name, (lo, hi, _, init, _) in METRIC_UI.items():
-                raw = self.h_value[name].value
-                try:
-                    v = float(raw)
-                except (TypeError, ValueError):
-                    v = math.nan
+                v = as_number(self.h_value[name].value)
                 # A client can send any number (the slider's range is only enforced in
                 # the page): clamp to the range, keep the last good value for NaN.
                 ok = (
@@ -643,8 +650,7 @@ class Inspector:
                 if ok != v:
                     fixed[name] = ok
                     label = f"{name} {'max' if name in MAXIMA else 'min'}"
-                    shown = "not a number" if math.isnan(v) else f"{v:g} is outside {lo:g}..{hi:g}"
-                    why.append(f"{label}: {shown}, using {ok:g}")
+                    why.append(correction(label, v, lo, hi, f"using {ok:g}"))
                 if self.h_enable[name].value:
                     limits[name] = ok
             self.limits = limits
@@ -652,16 +658,19 @@ class Inspector:
             self.notice = "; ".join(why) or None
             self._adopt_cached()
             self._wake.notify_all()
-        if fixed:  # show every client the value actually used
-            self._quiet.on = True
-            try:
-                for name, v in fixed.items():
-                    self.h_value[name].value = v
-            finally:
-                self._quiet.on = False
+        for name, v in fixed.items():  # show every client the value actually used
+            self._set_quietly(self.h_value[name], v)
         if why:
             self._notify(client, "; ".join(why))
         self.refresh()
+
+    def _set_quietly(self, handle: Any, value: Any) -> None:
+        """Set a control from the server without running its callback."""
+        self._quiet.on = True
+        try:
+            handle.value = value
+        finally:
+            self._quiet.on = False
 
     def _notify(self, client, text: str) -> None:
         """Tell the client that sent a value (all clients if unknown) how it was corrected;
@@ -698,31 +707,21 @@ class Inspector:
             return
         with self._lock:
             self.pick_mode = self.h_pick_mode.value
-            try:
-                raw = float(self.h_pick.value)
-            except (TypeError, ValueError):
+            raw = as_number(self.h_pick.value)
+            if not math.isfinite(raw):
                 raw = math.nan
             frame = self._snapshot()["frame"]
             n = frame.candidates.n if frame is not None else 0
-            pick = int(round(raw)) if math.isfinite(raw) else 0
-            ok = int(np.clip(pick, 0, max(n - 1, 0)))
+            last = max(n - 1, 0)
+            ok = int(np.clip(round(raw), 0, last)) if math.isfinite(raw) else 0
             self.pick = ok
-            self.notice = None
-            if ok != raw:
-                what = (
-                    f"{raw:g} is outside 0..{max(n - 1, 0)}"
-                    if math.isfinite(raw)
-                    else "not a number"
-                )
-                self.notice = f"Candidate: {what}, showing {ok}"
+            self.notice = (
+                correction("Candidate", raw, 0, last, f"showing {ok}") if ok != raw else None
+            )
             note = self.notice
         if note:
             self._notify(client, note)
-            self._quiet.on = True
-            try:
-                self.h_pick.value = ok  # the field shows the candidate actually shown
-            finally:
-                self._quiet.on = False
+            self._set_quietly(self.h_pick, ok)  # the field shows the candidate actually shown
         self.refresh()
 
     def _on_follow(self) -> None:
@@ -1117,11 +1116,7 @@ class Inspector:
             self.h_step.max = hi
         shown_step = min(s["step"], max(n - 1, 0))
         if int(self.h_step.value) != shown_step:
-            self._quiet.on = True  # programmatic: do not feed back into the user's step
-            try:
-                self.h_step.value = shown_step
-            finally:
-                self._quiet.on = False
+            self._set_quietly(self.h_step, shown_step)  # not fed back into the user's step
         self.h_play.label = "Pause" if s["playing"] else "Play"
         self.h_status.content = self._status_text(s)
         live = s["live"]
@@ -1448,7 +1443,7 @@ def cmd_serve(args) -> int:
     logging.getLogger("websockets.server").setLevel(logging.CRITICAL)
     insp = Inspector(
         args.scenario,
-        Path(args.scenario_dir) if args.scenario_dir else None,
+        sd,
         host=args.host,
         port=args.port,
         out_dir=Path(out) if out else None,
