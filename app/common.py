@@ -17,8 +17,9 @@ class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit code 2."""
 
 
-def scenario_path(name: str, scenario_dir: Path | None = None) -> Path:
-    """A bundled scenario name, a name in `scenario_dir`, or a path to an XML file."""
+def scenario_path(name: str, scenario_dir: str | os.PathLike | None = None) -> Path:
+    """A bundled scenario name, a name in `scenario_dir` (None or "": none), or a path to
+    an XML file."""
     if name in bundled.BUNDLED:
         p = bundled.path_of(name)
         if not p.is_file():
@@ -27,8 +28,8 @@ def scenario_path(name: str, scenario_dir: Path | None = None) -> Path:
                 "regenerate with: python -m occluscope.scenarios.generate"
             )
         return p
-    if scenario_dir is not None:
-        cand = scenario_dir / (name if name.endswith(".xml") else f"{name}.xml")
+    if scenario_dir:
+        cand = Path(scenario_dir) / (name if name.endswith(".xml") else f"{name}.xml")
         if cand.is_file():
             return cand
     p = Path(name)
@@ -42,7 +43,7 @@ def scenario_path(name: str, scenario_dir: Path | None = None) -> Path:
     raise UserError(f"unknown scenario {name!r}: not a bundled name ({known}) nor a file")
 
 
-def load_scenario(name: str, scenario_dir: Path | None = None) -> World:
+def load_scenario(name: str, scenario_dir: str | os.PathLike | None = None) -> World:
     from occluscope.core.scenario import ScenarioError, load_world
 
     path = scenario_path(name, scenario_dir)
@@ -81,7 +82,7 @@ def atomic_target(path: Path, what: str = "output") -> Iterator[Path]:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     except OSError as e:
-        raise UserError(f"{what} {path}: cannot write ({e.strerror or e})") from None
+        raise _cannot_write(what, path, e) from None
     os.close(fd)
     try:
         yield Path(tmp)
@@ -92,8 +93,12 @@ def atomic_target(path: Path, what: str = "output") -> Iterator[Path]:
         except OSError:
             pass
         if isinstance(e, OSError):
-            raise UserError(f"{what} {path}: cannot write ({e.strerror or e})") from None
+            raise _cannot_write(what, path, e) from None
         raise
+
+
+def _cannot_write(what: str, path: Path, e: OSError) -> UserError:
+    return UserError(f"{what} {path}: cannot write ({e.strerror or e})")
 
 
 def atomic_write_bytes(path: Path, data: bytes, what: str = "output") -> None:

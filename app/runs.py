@@ -66,7 +66,7 @@ def cmd_run(args) -> int:
         from .record import check_recording_path
 
         rec_path = check_recording_path(args.record)
-    world = load_scenario(args.scenario, Path(args.scenario_dir) if args.scenario_dir else None)
+    world = load_scenario(args.scenario, args.scenario_dir)
     try:
         run = simulate(world, cfg)
     except SimulationError as e:
@@ -130,7 +130,7 @@ def _run_one(
     rec_dir: str | None,
     record_all: bool,
 ) -> dict:
-    world = load_scenario(setting.scenario, Path(scenario_dir) if scenario_dir else None)
+    world = load_scenario(setting.scenario, scenario_dir)
     thresholds = Thresholds.from_mapping(setting.thresholds)
     cfg = SimConfig(thresholds=thresholds, max_time=max_time)
     try:
@@ -197,7 +197,7 @@ def cmd_sweep(args) -> int:
         if not os.access(rd, os.W_OK):
             raise UserError(f"recordings folder {rd}: not writable")
     for sc in dict.fromkeys(args.scenario):  # fail fast on a bad scenario or route
-        world = load_scenario(sc, Path(args.scenario_dir) if args.scenario_dir else None)
+        world = load_scenario(sc, args.scenario_dir)
         try:
             prepare(world, SimConfig(max_time=args.max_time))
         except SimulationError as e:
