@@ -1,5 +1,6 @@
 """The spawn-points layer: where phantom agents may hide, coloured by kind, labelled with
-agent type, kind and the occluding obstacle."""
+the agent type (spawn_label, the full description with the occluding obstacle, is for
+text views such as the inspector's Step tab)."""
 
 from __future__ import annotations
 
