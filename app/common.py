@@ -17,9 +17,20 @@ class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit code 2."""
 
 
+def scenario_folder(scenario_dir: str | os.PathLike | None) -> Path | None:
+    """The --scenario-dir folder as a Path (None or "": none); a missing one is an error."""
+    if not scenario_dir:
+        return None
+    sd = Path(scenario_dir)
+    if not sd.is_dir():
+        raise UserError(f"scenario folder {sd}: no such folder")
+    return sd
+
+
 def scenario_path(name: str, scenario_dir: str | os.PathLike | None = None) -> Path:
     """A bundled scenario name, a name in `scenario_dir` (None or "": none), or a path to
     an XML file."""
+    sd = scenario_folder(scenario_dir)
     if name in bundled.BUNDLED:
         p = bundled.path_of(name)
         if not p.is_file():
@@ -28,8 +39,8 @@ def scenario_path(name: str, scenario_dir: str | os.PathLike | None = None) -> P
                 "regenerate with: python -m occluscope.scenarios.generate"
             )
         return p
-    if scenario_dir:
-        cand = Path(scenario_dir) / (name if name.endswith(".xml") else f"{name}.xml")
+    if sd is not None:
+        cand = sd / (name if name.endswith(".xml") else f"{name}.xml")
         if cand.is_file():
             return cand
     p = Path(name)

@@ -410,14 +410,12 @@ class Inspector:
         max_time: float | None = None,
         limits: dict[str, float] | None = None,
     ) -> None:
-        sd = Path(scenario_dir) if scenario_dir else None
-        if sd is not None and not sd.is_dir():
-            raise UserError(f"scenario folder {sd}: no such folder")
+        from .common import scenario_folder, scenario_path
+
+        sd = scenario_folder(scenario_dir)
         extra = None
         catalog = Catalog(sd)
         if scenario not in catalog:
-            from .common import scenario_path
-
             extra = scenario_path(scenario, sd)
         self.catalog = Catalog(sd, extra)
         name = self.catalog.extra_name if extra is not None else scenario
@@ -1427,9 +1425,9 @@ def cmd_serve(args) -> int:
     out = getattr(args, "out", None)
     if out is not None and not Path(out).is_dir():
         raise UserError(f"output folder {out}: no such folder")
-    sd = Path(args.scenario_dir) if args.scenario_dir else None
-    if sd is not None and not sd.is_dir():
-        raise UserError(f"scenario folder {sd}: no such folder")
+    from .common import scenario_folder
+
+    sd = scenario_folder(args.scenario_dir)
     if args.scenario not in bundled.BUNDLED:
         # A broken file named on the command line is a one-line error, not a page that
         # shows nothing but the error.

@@ -297,6 +297,14 @@ BAD_OPTIONS = {
         ["serve", "--scenario-dir", "{tmp}/nowhere", "--port", "0"],
         ["scenario folder", "no such folder"],
     ),
+    "run scenario-dir missing": (
+        ["run", "{base}", "--scenario-dir", "{tmp}/nowhere"],
+        ["scenario folder", "no such folder"],
+    ),
+    "sweep scenario-dir missing": (
+        ["sweep", "{base}", "--scenario-dir", "{tmp}/nowhere"],
+        ["scenario folder", "no such folder"],
+    ),
     "jobs 0": (["sweep", "{base}", "--jobs", "0"], ["--jobs", "at least 1"]),
     "jobs -2": (["sweep", "{base}", "-j", "-2"], ["--jobs", "at least 1"]),
     "jobs text": (["sweep", "{base}", "--jobs", "many"], ["--jobs", "'many'"]),
