@@ -1,4 +1,4 @@
-"""Rerun recordings of runs: every run replayable offline and shareable (issue 6).
+"""Rerun recordings of runs: every run replayable offline and shareable.
 
     check_recording_path(path)          # before the run: a clear UserError if unwritable
     write_recording(run, path) -> Path  # atomic: temporary file in the folder, then rename
@@ -24,19 +24,19 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from occluscope.app.common import UserError, atomic_target, check_writable
+from occluscope.core.events import EventKind
 from occluscope.core.simulation import Run
 from occluscope.layers import all_frame_drawables, rerun_sink, static_drawables
-from occluscope.layers.plots import event_kind, step_scalars
+from occluscope.layers.plots import step_scalars
 
 APP_ID = "occluscope"
 PLOT_GROUPS = ("motion", "counts", "metrics", "timings", "area")
 EVENT_LEVELS = {
-    "collision": "ERROR",
-    "fallback": "WARN",
-    "detected": "INFO",
-    "goal_reached": "INFO",
-    "time_limit": "INFO",
-    "other": "DEBUG",
+    EventKind.COLLISION: "ERROR",
+    EventKind.FALLBACK: "WARN",
+    EventKind.DETECTED: "INFO",
+    EventKind.GOAL_REACHED: "INFO",
+    EventKind.TIME_LIMIT: "INFO",
 }
 
 
@@ -146,8 +146,8 @@ def log_run(rec: rr.RecordingStream, run: Run) -> None:
             col[0].append(int(f.step))
             col[1].append(float(f.time))
             col[2].append(float(value))
-        for text in f.events:
-            rec.log("events", rr.TextLog(text, level=EVENT_LEVELS[event_kind(text)]))
+        for e in f.events:
+            rec.log("events", rr.TextLog(e.text, level=EVENT_LEVELS[e.kind]))
     # Drawables and scalars go in as columns: one call per entity for the whole run
     # instead of one per entity and step.
     drawn.send(rec)

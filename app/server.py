@@ -24,30 +24,24 @@ import time
 import traceback
 import warnings
 from collections import OrderedDict
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from occluscope import scenarios as bundled
+from occluscope.core.assess import MAXIMA, NAMES, cost_ranks, failed_limits, rejudge, usable
+from occluscope.core.metrics import METRICS
 
 from .common import UserError
 
-# Threshold UI per metric: (slider min, max, step, initial value, unit).
-# Maxima (a trajectory fails above): harm, risk, cp, btn. Minima (fails below): the rest.
+# Threshold UI per metric, from what each metric declares: (slider min, max, step, initial
+# value, unit).
 METRIC_UI: dict[str, tuple[float, float, float, float, str]] = {
-    "harm": (0.0, 1.0, 0.01, 0.2, ""),
-    "risk": (0.0, 1.0, 0.001, 0.01, ""),
-    "cp": (0.0, 1.0, 0.01, 0.3, ""),
-    "btn": (0.0, 3.0, 0.05, 1.0, ""),
-    "ttc": (0.0, 10.0, 0.1, 1.5, "s"),
-    "wttc": (0.0, 10.0, 0.1, 1.5, "s"),
-    "ttce": (0.0, 10.0, 0.1, 1.0, "s"),
-    "dce": (0.0, 20.0, 0.1, 1.0, "m"),
+    n: (*METRICS[n].limit_range, METRICS[n].limit_step, METRICS[n].typical_limit, METRICS[n].unit)
+    for n in NAMES
 }
-MAXIMA = ("harm", "risk", "cp", "btn")
-MINIMA = ("ttc", "wttc", "ttce", "dce")
 INITIAL_LIMITS = {"risk": 0.01}  # the paper's R_max for scenario 1
 SPEEDS = {"1x (real time)": 1.0, "2x": 2.0, "4x": 4.0, "8x": 8.0}
 LAYER_LABELS = {
@@ -217,43 +211,6 @@ class Catalog:
 # Helpers on frames (no drawing)
 
 
-def rejudge(frame, thresholds):
-    """The frame with its verdict re-judged against other thresholds (cheap: the metric
-    table is stored); frames without metrics (occlusion module off) come back as they are."""
-    if frame.metrics is None:
-        return frame
-    from occluscope.core.assess import judge
-
-    verdict = judge(frame.metrics, thresholds)
-    valid = np.asarray(verdict.valid, dtype=bool).copy()
-    if frame.emergency and valid.shape[0] == frame.candidates.n:
-        valid[-1] = False  # the emergency stop is never "valid", as in the loop
-    return replace(frame, valid=valid, verdict=verdict)
-
-
-def usable(frame) -> np.ndarray:
-    return np.asarray(frame.feasible & frame.collision_free & frame.valid, dtype=bool)
-
-
-def failed_limits(frame, index: int, limits: dict[str, float]) -> list[str]:
-    """Names of the enabled limits candidate `index` breaks."""
-    if frame.metrics is None:
-        return []
-    out = []
-    names = list(frame.metrics.names)
-    for name, lim in limits.items():
-        if name not in names:
-            continue
-        v = float(frame.metrics.values[index, names.index(name)])
-        if not math.isfinite(v):
-            if (name in MAXIMA and v > 0) or (name in MINIMA and v < 0):
-                out.append(name)
-            continue
-        if (name in MAXIMA and v > lim) or (name in MINIMA and v < lim):
-            out.append(name)
-    return out
-
-
 def legend_html() -> str:
     """Colour key of the scene (the paper's palette), as small HTML swatches."""
     from occluscope.core.spawn import SpawnKind
@@ -313,12 +270,6 @@ def correction(label: str, value: float, lo: float, hi: float, then: str) -> str
     """One line on a typed value that had to be corrected (NaN: not a number)."""
     what = "not a number" if math.isnan(value) else f"{value:g} is outside {lo:g}..{hi:g}"
     return f"{label}: {what}, {then}"
-
-
-def cost_ranks(cost: np.ndarray) -> np.ndarray:
-    """order[r] = candidate index of rank r (cheapest first, NaN costs last)."""
-    c = np.where(np.isfinite(cost), cost, np.inf)
-    return np.argsort(c, kind="stable")
 
 
 def fmt(v: float | None, digits: int = 3) -> str:
@@ -1210,7 +1161,7 @@ class Inspector:
                 + " |"
             )
         if frame.events:
-            rows.append("| events | " + "; ".join(frame.events) + " |")
+            rows.append("| events | " + "; ".join(e.text for e in frame.events) + " |")
         return valid_line, "\n".join(rows)
 
     def _inspector_text(self, frame, s: dict) -> str:
@@ -1224,7 +1175,7 @@ class Inspector:
         feas_s = "yes" if feas else f"no ({reason or '?'})"
         valid = bool(frame.valid[idx])
         limits = s["limits"] if s["occlusion"] else {}
-        failed = failed_limits(frame, idx, limits)
+        failed = failed_limits(frame.metrics, idx, limits)
         n = frame.candidates.n
         lines = [
             f"candidate **#{idx}**, cost rank {rank} of 0..{n - 1} (0 = cheapest)"
@@ -1310,10 +1261,9 @@ class Inspector:
         det, coll = [], []
         if cur_ev is not None:
             for e, f in cur_ev:
-                t = e.lower()
-                if t.endswith(" detected"):
+                if e.kind == "detected":
                     det.append((f.ego_s, f.ego.v))
-                elif t.startswith("collision"):
+                elif e.kind == "collision":
                     coll.append((f.ego_s, f.ego.v))
         elif cur is not None:
             for m in event_markers(cur, ("detected", "collision")):

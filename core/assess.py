@@ -17,15 +17,23 @@ import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .metrics.registry import METRICS
 from .metrics.table import MetricTable
 
-MAXIMA = ("harm", "risk", "cp", "btn")
-MINIMA = ("ttc", "wttc", "ttce", "dce")
-PROBABILITIES = ("harm", "risk", "cp")
-NAMES = MAXIMA + MINIMA
+# Threshold names in display order (maxima first); whether a limit is a maximum or a
+# minimum, and whether the metric is a probability, is what each metric declares.
+NAMES = ("harm", "risk", "cp", "btn", "ttc", "wttc", "ttce", "dce")
+if set(NAMES) != set(METRICS):
+    raise ImportError(
+        f"threshold names {NAMES} do not match the registered metrics {tuple(METRICS)}"
+    )
+MAXIMA = tuple(n for n in NAMES if METRICS[n].is_maximum)
+MINIMA = tuple(n for n in NAMES if not METRICS[n].is_maximum)
+PROBABILITIES = tuple(n for n in NAMES if METRICS[n].probability)
 _OFF = ("", "none", "off", "null")
 
 
@@ -177,3 +185,45 @@ def judge(table: MetricTable, thresholds: Thresholds, *, undefined_fails: bool =
         checked=tuple(limits),
         thresholds=thresholds,
     )
+
+
+def failed_limits(table: MetricTable | None, index: int, limits: Mapping[str, float]) -> list[str]:
+    """Names of the limits that candidate `index` breaks, in the order of `limits`; an
+    undefined value (NaN: the evaluation funnel skipped the candidate) breaks none, and
+    limits on metrics the table lacks are ignored."""
+    if table is None:
+        return []
+    out = []
+    for name, lim in limits.items():
+        if name not in table.names:
+            continue
+        v = float(table.values[index, table.index(name)])
+        if math.isnan(v):
+            continue
+        if (v > lim) if Thresholds.is_maximum(name) else (v < lim):
+            out.append(name)
+    return out
+
+
+def rejudge(frame: Any, thresholds: Thresholds) -> Any:
+    """A simulation frame with its verdict re-judged against other thresholds (cheap: the
+    metric table is stored); frames without metrics (occlusion module off) come back as
+    they are. The emergency stop, appended last, is never valid, as in the loop."""
+    if frame.metrics is None:
+        return frame
+    verdict = judge(frame.metrics, thresholds)
+    valid = np.asarray(verdict.valid, dtype=bool).copy()
+    if frame.emergency and valid.shape[0] == frame.candidates.n:
+        valid[-1] = False
+    return dataclasses.replace(frame, valid=valid, verdict=verdict)
+
+
+def usable(frame: Any) -> np.ndarray:
+    """(N,) candidates of a frame that pass every stage: feasible, collision-free, valid."""
+    return np.asarray(frame.feasible & frame.collision_free & frame.valid, dtype=bool)
+
+
+def cost_ranks(cost: np.ndarray) -> np.ndarray:
+    """order[r] = candidate index of cost rank r (cheapest first, NaN costs last)."""
+    c = np.where(np.isfinite(cost), cost, np.inf)
+    return np.argsort(c, kind="stable")

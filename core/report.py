@@ -57,7 +57,7 @@ def per_step(run: Run) -> list[dict[str, Any]]:
                 "fallback": bool(f.fallback),
                 "detected": list(f.detected),
                 "chosen_metrics": {k: _num(v) for k, v in f.chosen_metrics().items()},
-                "events": list(f.events),
+                "events": [e.text for e in f.events],
             }
         )
     return out

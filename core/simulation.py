@@ -16,6 +16,7 @@ import shapely
 
 from . import planner as pl
 from .assess import Thresholds, Verdict, judge
+from .events import Event
 from .metrics import MetricTable, evaluate, metric_names
 from .observe import Observer, OcclusionConfig
 from .route import ReferencePath, reference_path_for
@@ -62,8 +63,8 @@ class Frame:
     needed, flagged by `emergency`); feasible, collision_free, valid: (N,) masks
     (valid is all True when no limits apply); infeasible_reason[i]: the failed checks;
     cost: (N,); metrics/verdict: None when the occlusion module is off; chosen: index
-    into candidates; fallback: no candidate passed, braking was chosen; events: text
-    log lines of this step; timings: ms per stage.
+    into candidates; fallback: no candidate passed, braking was chosen; events: what
+    happened at this step (core.events); timings: ms per stage.
     """
 
     step: int
@@ -87,7 +88,7 @@ class Frame:
     chosen: int
     fallback: bool
     emergency: bool
-    events: tuple[str, ...]
+    events: tuple[Event, ...]
     timings: dict[str, float]
 
     @property
@@ -311,7 +312,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     gt = obstacles_at(world, step0)
     while True:
         timings: dict[str, float] = {}
-        events: list[str] = []
+        events: list[Event] = []
         t_step = time.perf_counter()
         # Perceive: which ground-truth obstacles does the sensor see?
         t0 = time.perf_counter()
@@ -323,7 +324,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
                 ever_detected.add(int(oid))
                 o = world.obstacle_by_id[int(oid)]
                 if k > 0:
-                    events.append(f"{o.role} {oid} detected")
+                    events.append(Event.detected(o.role, int(oid)))
         # Observe blind spots and phantoms (the ego knows only what it detected); the
         # detected obstacles' shadows are those of the ground-truth pass.
         obs = observer.observe(ego, detected, boundary=bview, shadows=shadows_gt)
@@ -380,7 +381,7 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             cost_total = costs.total
             reasons = _reasons(feas)
         if choice.fallback or emergency:
-            events.append("fallback: no valid trajectory, braking")
+            events.append(Event.fallback())
         timings["step"] = (time.perf_counter() - t_step) * 1e3
         frame = Frame(
             step=k,
@@ -426,15 +427,15 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
                 hit = int(gt_next.ids[np.flatnonzero(inter)[0]])
         if hit is not None:
             role = world.obstacle_by_id[hit].role
-            frame = _with_events(frame, f"collision with {role} {hit}")
+            frame = _with_events(frame, Event.collision(role, hit))
             yield frame
             return "collision", k + 1, hit, nxt
         if _goal_reached(world, nxt, goal_ids):
-            frame = _with_events(frame, "goal reached")
+            frame = _with_events(frame, Event.goal_reached())
             yield frame
             return "goal_reached", None, None, nxt
         if nxt.time > t_end + 1e-9:
-            frame = _with_events(frame, "time limit")
+            frame = _with_events(frame, Event.time_limit())
             yield frame
             return "time_limit", None, None, nxt
         yield frame
@@ -458,8 +459,8 @@ def _assess_funnel(
     return evaluate(traj.take(rows), preds, cfg.ego, names).expand(rows, traj.n)
 
 
-def _with_events(frame: Frame, text: str) -> Frame:
-    return replace(frame, events=frame.events + (text,))
+def _with_events(frame: Frame, event: Event) -> Frame:
+    return replace(frame, events=frame.events + (event,))
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from occluscope.core.events import Event, EventKind
 from occluscope.core.types import EgoParams, EgoState, TrajectoryBatch
 
 from .drawables import EGO, Boxes, Drawable, Lines, Points, hex_color
@@ -23,8 +24,8 @@ def heading_marker(ego: EgoState, params: EgoParams) -> np.ndarray:
     return np.array([back + b * params.width * 0.35, tip, back - b * params.width * 0.35])
 
 
-def has_collision(events: tuple[str, ...]) -> bool:
-    return any(e.startswith("collision") for e in events)
+def has_collision(events: tuple[Event, ...]) -> bool:
+    return any(e.kind == EventKind.COLLISION for e in events)
 
 
 def collision_point(ego: EgoState, traj: TrajectoryBatch | None, chosen: int | None) -> np.ndarray:
@@ -40,7 +41,7 @@ def collision_point(ego: EgoState, traj: TrajectoryBatch | None, chosen: int | N
 def ego_drawables(
     ego: EgoState,
     params: EgoParams | None = None,
-    events: tuple[str, ...] = (),
+    events: tuple[Event, ...] = (),
     traj: TrajectoryBatch | None = None,
     chosen: int | None = None,
 ) -> list[Drawable]:

@@ -9,10 +9,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from occluscope.core.events import EventKind
+
 if TYPE_CHECKING:
     from occluscope.core.simulation import Frame, Run
 
-EVENT_KINDS = ("detected", "fallback", "collision", "goal_reached", "time_limit", "other")
+EVENT_KINDS = tuple(str(k) for k in EventKind)
 
 
 @dataclass(frozen=True)
@@ -39,21 +41,6 @@ class VelocityProfile:
     a: np.ndarray
 
 
-def event_kind(text: str) -> str:
-    t = text.lower()
-    if t.startswith("collision"):
-        return "collision"
-    if t.startswith("fallback"):
-        return "fallback"
-    if t.startswith("goal reached"):
-        return "goal_reached"
-    if t.startswith("time limit"):
-        return "time_limit"
-    if t.endswith(" detected"):
-        return "detected"
-    return "other"
-
-
 def velocity_profile(run: Run) -> VelocityProfile:
     fr = run.frames
     return VelocityProfile(
@@ -71,9 +58,11 @@ def event_markers(run: Run, kinds: tuple[str, ...] | None = None) -> list[EventM
     out = []
     for f in run.frames:
         for e in f.events:
-            k = event_kind(e)
+            k = str(e.kind)
             if kinds is None or k in kinds:
-                out.append(EventMarker(k, f.step, float(f.time), float(f.ego_s), float(f.ego.v), e))
+                out.append(
+                    EventMarker(k, f.step, float(f.time), float(f.ego_s), float(f.ego.v), e.text)
+                )
     return out
 
 

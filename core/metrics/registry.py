@@ -48,10 +48,15 @@ class Intermediate:
 
 @dataclass(frozen=True)
 class Metric:
-    """One registered metric.
+    """One registered metric and everything the rest of the project needs to know about it.
 
-    worse: "higher" if larger values are more critical (cp, harm, risk, btn), "lower" for
-    times and distances. no_conflict: the value reported when nothing conflicts.
+    worse: "higher" if larger values are more critical (cp, harm, risk, btn: a limit on
+    it is a maximum), "lower" for times and distances (a limit is a minimum). unit: "s",
+    "m" or "" (dimensionless). no_conflict: the value reported when nothing conflicts.
+    probability: values lie in 0..1 (a limit above 1 is meaningless). limit_range: the
+    sensible range of a limit (lo, hi), limit_step: its resolution, typical_limit: a
+    starting value for a limit control, log_scale: limits are best chosen on a log scale
+    (their useful range spans decades).
     """
 
     name: str
@@ -61,6 +66,36 @@ class Metric:
     requires: tuple[str, ...]
     compute: Callable[[Context], tuple[np.ndarray, np.ndarray]]
     doc: str = ""
+    probability: bool = False
+    limit_range: tuple[float, float] = (0.0, 1.0)
+    limit_step: float = 0.01
+    typical_limit: float = 0.0
+    log_scale: bool = False
+
+    def __post_init__(self) -> None:
+        if self.worse not in ("higher", "lower"):
+            raise ValueError(f"metric {self.name}: worse must be 'higher' or 'lower'")
+        lo, hi = self.limit_range
+        if not (0.0 <= lo < hi and math.isfinite(hi)):
+            raise ValueError(f"metric {self.name}: limit_range must be 0 <= lo < hi < inf")
+        if not (lo <= self.typical_limit <= hi) or not self.limit_step > 0:
+            raise ValueError(f"metric {self.name}: typical_limit or limit_step out of range")
+
+    @property
+    def is_maximum(self) -> bool:
+        """A limit on this metric is a maximum (value <= limit passes)."""
+        return self.worse == "higher"
+
+    @property
+    def limit_kind(self) -> str:
+        """ "max" or "min": how a limit on this metric reads."""
+        return "max" if self.is_maximum else "min"
+
+    @property
+    def summary(self) -> str:
+        """The first sentence of the docstring."""
+        first = " ".join(self.doc.split())
+        return first.split(". ")[0].rstrip(".") if first else ""
 
 
 DEFAULT_CONFIG = MetricConfig()  # frozen, so sharing the default is safe
@@ -70,18 +105,46 @@ METRICS: dict[str, Metric] = {}
 
 def intermediate(name: str, requires: tuple[str, ...] = ()):
     def deco(fn):
+        if name in INTERMEDIATES:
+            raise ValueError(f"intermediate {name!r} is registered twice")
         INTERMEDIATES[name] = Intermediate(name, requires, fn)
         return fn
 
     return deco
 
 
-def metric(name: str, *, unit: str, worse: str, no_conflict: float, requires: tuple[str, ...]):
-    """Register a metric function `fn(ctx) -> (values (N,), worst (N,))`."""
+def metric(
+    name: str,
+    *,
+    unit: str,
+    worse: str,
+    no_conflict: float,
+    requires: tuple[str, ...],
+    probability: bool = False,
+    limit_range: tuple[float, float] = (0.0, 1.0),
+    limit_step: float = 0.01,
+    typical_limit: float = 0.0,
+    log_scale: bool = False,
+):
+    """Register a metric function `fn(ctx) -> (values (N,), worst (N,))` with what it is
+    (see `Metric`); a name registered twice raises ValueError."""
 
     def deco(fn):
+        if name in METRICS:
+            raise ValueError(f"metric {name!r} is registered twice")
         METRICS[name] = Metric(
-            name, unit, worse, no_conflict, requires, fn, (fn.__doc__ or "").strip()
+            name,
+            unit,
+            worse,
+            no_conflict,
+            requires,
+            fn,
+            (fn.__doc__ or "").strip(),
+            probability=probability,
+            limit_range=limit_range,
+            limit_step=limit_step,
+            typical_limit=typical_limit,
+            log_scale=log_scale,
         )
         return fn
 
@@ -328,7 +391,8 @@ def _cp(ctx: Context) -> CollisionProbability:
 
 def harm_at(al: Aligned, n: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """MAIS3+ probability of the other party (0..1) for collisions of trajectory n with
-    prediction p at step t (flat index arrays), from the harm model in figures.md."""
+    prediction p at step t (flat index arrays), from the harm model of Geisslinger et al.
+    that the paper uses for its harm and risk metric."""
     steps = al.steps
     et = n * steps + t
     pt = p * steps + t
@@ -396,7 +460,16 @@ def _first_time(ctx: Context, first: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return t, np.where(hit, first.argmin(axis=1), -1)
 
 
-@metric("ttc", unit="s", worse="lower", no_conflict=math.inf, requires=("contact",))
+@metric(
+    "ttc",
+    unit="s",
+    worse="lower",
+    no_conflict=math.inf,
+    requires=("contact",),
+    limit_range=(0.0, 10.0),
+    limit_step=0.1,
+    typical_limit=1.5,
+)
 def ttc(ctx: Context):
     """Time to collision: time (s from t[0]) of the first step at which the ego footprint
     and a prediction's nominal footprint touch or overlap, earliest over predictions;
@@ -404,7 +477,16 @@ def ttc(ctx: Context):
     return _first_time(ctx, ctx.get("contact").first)
 
 
-@metric("wttc", unit="s", worse="lower", no_conflict=math.inf, requires=("occupancy_contact",))
+@metric(
+    "wttc",
+    unit="s",
+    worse="lower",
+    no_conflict=math.inf,
+    requires=("occupancy_contact",),
+    limit_range=(0.0, 10.0),
+    limit_step=0.1,
+    typical_limit=1.5,
+)
 def wttc(ctx: Context):
     """Worst time to collision: as ttc but against each prediction's inflated occupancy
     footprint (occ_length x occ_width, never smaller than nominal), which covers the
@@ -412,7 +494,16 @@ def wttc(ctx: Context):
     return _first_time(ctx, ctx.get("occupancy_contact").first)
 
 
-@metric("ttce", unit="s", worse="lower", no_conflict=math.inf, requires=("closest",))
+@metric(
+    "ttce",
+    unit="s",
+    worse="lower",
+    no_conflict=math.inf,
+    requires=("closest",),
+    limit_range=(0.0, 10.0),
+    limit_step=0.1,
+    typical_limit=1.0,
+)
 def ttce(ctx: Context):
     """Time to closest encounter: the time (s from t[0]) at which the dce is first
     attained, for the prediction behind it (ties: earliest time, then lowest index). With
@@ -421,7 +512,16 @@ def ttce(ctx: Context):
     return ctx.al.t[c.step], c.worst
 
 
-@metric("dce", unit="m", worse="lower", no_conflict=math.inf, requires=("closest",))
+@metric(
+    "dce",
+    unit="m",
+    worse="lower",
+    no_conflict=math.inf,
+    requires=("closest",),
+    limit_range=(0.0, 20.0),
+    limit_step=0.1,
+    typical_limit=1.0,
+)
 def dce(ctx: Context):
     """Distance to closest encounter: smallest distance (m) between the ego's rectangle and a
     prediction's nominal rectangle over the common steps, min over predictions; 0 when they
@@ -430,7 +530,16 @@ def dce(ctx: Context):
     return c.distance, c.worst
 
 
-@metric("cp", unit="", worse="higher", no_conflict=0.0, requires=("cp",))
+@metric(
+    "cp",
+    unit="",
+    worse="higher",
+    no_conflict=0.0,
+    requires=("cp",),
+    probability=True,
+    typical_limit=0.3,
+    log_scale=True,
+)
 def cp(ctx: Context):
     """Collision probability: per step, the probability that the phantom's centre (Gaussian
     with the predicted mean and covariance) lies in the ego rectangle grown on every side by
@@ -439,7 +548,16 @@ def cp(ctx: Context):
     return _worst_max(ctx.get("cp").cp)
 
 
-@metric("harm", unit="", worse="higher", no_conflict=0.0, requires=("cp", "harm"))
+@metric(
+    "harm",
+    unit="",
+    worse="higher",
+    no_conflict=0.0,
+    requires=("cp", "harm"),
+    probability=True,
+    typical_limit=0.2,
+    log_scale=True,
+)
 def harm(ctx: Context):
     """Harm: MAIS3+ probability (0..1) of the other party in a collision at each
     prediction's step of highest cp, counted only if that cp exceeds
@@ -448,13 +566,32 @@ def harm(ctx: Context):
     return _worst_max(ctx.get("harm").harm)
 
 
-@metric("risk", unit="", worse="higher", no_conflict=0.0, requires=("cp", "harm"))
+@metric(
+    "risk",
+    unit="",
+    worse="higher",
+    no_conflict=0.0,
+    requires=("cp", "harm"),
+    probability=True,
+    limit_step=0.001,
+    typical_limit=0.01,
+    log_scale=True,
+)
 def risk(ctx: Context):
     """Risk: max over steps and predictions of cp x harm at that step."""
     return _worst_max(ctx.get("harm").risk)
 
 
-@metric("btn", unit="", worse="higher", no_conflict=0.0, requires=("brake",))
+@metric(
+    "btn",
+    unit="",
+    worse="higher",
+    no_conflict=0.0,
+    requires=("brake",),
+    limit_range=(0.0, 3.0),
+    limit_step=0.05,
+    typical_limit=1.0,
+)
 def btn(ctx: Context):
     """Brake threat number: a_req / ego.max_decel, a_req the smallest constant deceleration
     from t = 0 (from the initial speed, along the trajectory's own path) that avoids contact

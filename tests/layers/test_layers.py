@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from occluscope.core.events import Event, EventKind
 from occluscope.layers import LAYERS, all_frame_drawables, frame_drawables, static_drawables
 from occluscope.layers import drawables as dr
 from occluscope.layers.phantoms import sigma_ellipses
@@ -149,9 +150,9 @@ def test_phantom_ellipses_along_horizon(run):
 def test_collision_marker_only_on_collision(run):
     f = run.frames[0]
     ego = by_name(frame_drawables(f, run.config)["ego"])
-    if not any(e.startswith("collision") for e in f.events):
+    if not any(e.kind == EventKind.COLLISION for e in f.events):
         assert len(ego["ego/collision"].xy) == 0
-    hit = dataclasses.replace(f, events=("collision with car 101",))
+    hit = dataclasses.replace(f, events=(Event.collision("car", 101),))
     ego = by_name(frame_drawables(hit, run.config)["ego"])
     assert len(ego["ego/collision"].xy) == 1
 
