@@ -55,7 +55,7 @@ def scenario_path(name: str, scenario_dir: str | os.PathLike | None = None) -> P
 
 
 def load_scenario(name: str, scenario_dir: str | os.PathLike | None = None) -> World:
-    from occluscope.core.scenario import ScenarioError, load_world
+    from occluscope.core.commonroad import ScenarioError, load_world
 
     path = scenario_path(name, scenario_dir)
     try:

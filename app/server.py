@@ -199,7 +199,7 @@ class Catalog:
             from occluscope.scenarios.generate import build
 
             return build(name)
-        from occluscope.core.scenario import ScenarioError, load_world
+        from occluscope.core.commonroad import ScenarioError, load_world
 
         try:
             return load_world(path)

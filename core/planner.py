@@ -56,14 +56,11 @@ import numpy as np
 
 from .metrics import evaluate
 from .route import ReferencePath
+from .shapes import wrap_angle
 from .types import EgoParams, EgoState, PhantomPredictions, TrajectoryBatch
 
 _V_EPS = 1e-3  # m/s: below this, time derivatives carry no spatial information
 _Q_MIN = 0.05  # smallest 1 - kappa_ref * d accepted (closer to the curvature centre: NaN)
-
-
-def _wrap(a: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ---------------------------------------------------------------------------------------
@@ -280,7 +277,7 @@ def frenet_state(ref: ReferencePath, ego: EgoState, kappa: float = 0.0) -> Frene
     xy = np.array([ego.x, ego.y], dtype=float)
     s, d = _project(ref, xy)
     _, _, hr, kr, dkr = (float(np.asarray(v)) for v in ref.sample(s))
-    dth = float(_wrap(ego.heading - hr))
+    dth = float(wrap_angle(ego.heading - hr))
     if abs(dth) >= np.pi / 2 - 1e-9:
         raise ValueError(
             f"ego heading differs from the reference path by {np.degrees(dth):.1f} deg; "
@@ -349,7 +346,7 @@ def _cartesian(refs, s_dot, s_ddot, d, dp, dpp) -> tuple[np.ndarray, ...]:
     v = s_dot * r
     dth_p = r * kappa - kr  # d(dtheta)/ds
     a = s_ddot * r + s_dot**2 * (r / q) * (dp * dth_p - kd)
-    heading = _wrap(hr + np.arctan2(dp, q))
+    heading = wrap_angle(hr + np.arctan2(dp, q))
     out = [x, y, heading, v, a, kappa]
     if np.any(bad):
         out = [np.where(bad, np.nan, o) for o in out]

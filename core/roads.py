@@ -11,18 +11,8 @@ from dataclasses import replace
 import numpy as np
 import shapely
 
+from .shapes import drivable_area, lanelet_polygon, repair_polygon
 from .world import Lanelet, RoadMap
-
-
-def lanelet_polygon(left: np.ndarray, right: np.ndarray) -> shapely.Polygon:
-    """Polygon enclosed by the left boundary and the reversed right boundary."""
-    poly = shapely.Polygon(np.vstack([left, right[::-1]]))
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly)
-        if poly.geom_type != "Polygon":
-            parts = [g for g in getattr(poly, "geoms", [poly]) if g.geom_type == "Polygon"]
-            poly = max(parts, key=lambda g: g.area) if parts else shapely.Polygon()
-    return poly
 
 
 def make_lanelet(
@@ -45,7 +35,7 @@ def make_lanelet(
         left=left,
         right=right,
         center=center,
-        polygon=lanelet_polygon(left, right),
+        polygon=repair_polygon(lanelet_polygon(left, right))[0] or shapely.Polygon(),
         types=types,
         speed_limit=speed_limit,
     )
@@ -85,14 +75,8 @@ def neighbours(lanelets: dict[int, Lanelet], left_of: Iterable[tuple[int, int]])
         lanelets[b] = replace(lanelets[b], right_neighbor=a)
 
 
-def drivable_area(lanelets: Iterable[Lanelet], close: float = 0.01):
-    """Union of lanelet polygons; a small positive then negative buffer closes slivers."""
-    polys = [ll.polygon for ll in lanelets if not ll.polygon.is_empty]
-    u = shapely.union_all(np.array(polys, dtype=object))
-    if close > 0:
-        u = u.buffer(close, join_style="mitre").buffer(-close, join_style="mitre")
-    return shapely.make_valid(u) if not u.is_valid else u
-
-
 def road_map(lanelets: dict[int, Lanelet]) -> RoadMap:
-    return RoadMap(lanelets=dict(lanelets), drivable=drivable_area(lanelets.values()))
+    """A road map of the lanelets with their drivable area."""
+    return RoadMap(
+        lanelets=dict(lanelets), drivable=drivable_area(ll.polygon for ll in lanelets.values())
+    )

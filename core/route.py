@@ -13,16 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from .shapes import wrap_angle
 from .types import _arr
 from .world import Goal, RoadMap
 
 
 class RouteError(ValueError):
     """No route or reference path can be built."""
-
-
-def _wrap(a: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _resample(xy: np.ndarray, spacing: float) -> np.ndarray:
@@ -138,7 +135,7 @@ class ReferencePath:
         kappa = np.gradient(heading, s)
         kappa = _smooth(np.column_stack([kappa, kappa]), 1.0)[:, 0] if kappa.size > 8 else kappa
         dkappa = np.gradient(kappa, s)
-        return ReferencePath(pts, s, _wrap(heading), kappa, dkappa)
+        return ReferencePath(pts, s, wrap_angle(heading), kappa, dkappa)
 
     @property
     def length(self) -> float:
@@ -159,7 +156,7 @@ class ReferencePath:
         y = y + over * np.sin(h)
         k = np.interp(sc, self.s, self.kappa)
         dk = np.interp(sc, self.s, self.dkappa)
-        return x, y, _wrap(h), k, dk
+        return x, y, wrap_angle(h), k, dk
 
     def to_cartesian(self, s: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Points (..., 2) at Frenet coordinates s, d (same shape)."""
@@ -282,7 +279,7 @@ def start_lanelet(road: RoadMap, xy: np.ndarray, heading: float) -> int:
     for lid in cands:
         ll = road.lanelets[lid]
         h = _lanelet_heading_at(ll.center, xy)
-        err = abs(float(_wrap(h - heading)))
+        err = abs(float(wrap_angle(h - heading)))
         if err < best_err:
             best, best_err = lid, err
     return best
@@ -355,7 +352,9 @@ def _straight_ahead(road: RoadMap, start: int, length: float) -> list[int]:
         if not succ:
             break
         h_end = _end_heading(ll.center)
-        nxt = min(succ, key=lambda n: abs(_wrap(_start_heading(road.lanelets[n].center) - h_end)))
+        nxt = min(
+            succ, key=lambda n: abs(wrap_angle(_start_heading(road.lanelets[n].center) - h_end))
+        )
         route.append(nxt)
         total += road.lanelets[nxt].length
     return route

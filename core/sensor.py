@@ -18,10 +18,9 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from .shapes import EMPTY, overlay_polygons
 from .types import ObstacleSet
 from .world import RoadMap
-
-EMPTY = shapely.Polygon()
 
 
 @dataclass(frozen=True)
@@ -89,9 +88,9 @@ class Visibility:
         # The two parts touch along the visible area's edges; floating-point overlay
         # sometimes loses one of them there (a whole 406 m^2 shadow, once in ~1000 random
         # scenes). Snap rounding on a 1e-9 m grid is robust (it may collapse slivers to
-        # lines, which _polygonal drops).
+        # lines, which overlay_polygons drops).
         u = shapely.union(self.occluded_obstacles, self.occluded_boundary, grid_size=1e-9)
-        return _polygonal(u)
+        return overlay_polygons(u)
 
     def shadow_of(self, obstacle_id: int) -> BaseGeometry:
         hit = np.flatnonzero(self.obstacle_ids == obstacle_id)
@@ -177,8 +176,8 @@ class SensorModel:
             # (Not from on an edge: rays leaving the road there meet no wall at all.)
             visible = star
         else:
-            visible = _polygonal(shapely.intersection(in_range, star))
-        occluded = _polygonal(shapely.difference(in_range, visible))
+            visible = overlay_polygons(shapely.intersection(in_range, star))
+        occluded = overlay_polygons(shapely.difference(in_range, visible))
         return BoundaryView(o, heading, in_range, visible, occluded)
 
     def _visibility_polygon(self, o: np.ndarray, heading: float) -> BaseGeometry:
@@ -296,8 +295,10 @@ class SensorModel:
             visible, occ_obst, hidden = bv.visible, EMPTY, tuple(EMPTY for _ in sh.ids)
         else:
             fp_union = shapely.union_all(sh.footprints)
-            occ_obst = _polygonal(shapely.intersection(bv.visible, sh.union))
-            visible = _polygonal(shapely.difference(bv.visible, shapely.union(sh.union, fp_union)))
+            occ_obst = overlay_polygons(shapely.intersection(bv.visible, sh.union))
+            visible = overlay_polygons(
+                shapely.difference(bv.visible, shapely.union(sh.union, fp_union))
+            )
             hidden = tuple(shapely.intersection(sh.regions, bv.visible))
         return Visibility(
             bv.origin,
@@ -390,22 +391,3 @@ def _shadow_hulls(o: np.ndarray, fps: list[BaseGeometry], radius: float) -> np.n
     pts, index = np.vstack([v, far_pts])[order], index[order]
     # a wrapped footprint's own vertices lie inside its box: harmless in the hull
     return shapely.convex_hull(shapely.multipoints(pts, indices=index))
-
-
-MIN_PART_AREA = 1e-3  # m^2: floating-point slivers along shared edges are far smaller
-
-
-def _polygonal(g: BaseGeometry) -> BaseGeometry:
-    """Keep the polygons of a set-operation result; drop lines, points and slivers."""
-    if g.is_empty:
-        return EMPTY
-    if g.geom_type == "Polygon":
-        return g if g.area >= MIN_PART_AREA else EMPTY
-    parts = shapely.get_parts(shapely.get_parts(g))  # collections may nest multipolygons
-    parts = parts[shapely.get_type_id(parts) == 3]  # polygons
-    parts = parts[shapely.area(parts) >= MIN_PART_AREA]
-    if len(parts) == 0:
-        return EMPTY
-    if len(parts) == 1:
-        return parts[0]
-    return shapely.multipolygons(parts)

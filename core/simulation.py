@@ -21,9 +21,10 @@ from .metrics import MetricTable, evaluate, metric_names
 from .observe import Observer, OcclusionConfig
 from .route import ReferencePath, reference_path_for
 from .sensor import Visibility
+from .shapes import rectangle
 from .spawn import SpawnPoints
 from .types import EgoParams, EgoState, ObstacleSet, PhantomPredictions, TrajectoryBatch
-from .world import World, rectangle
+from .world import World
 
 
 @dataclass(frozen=True)

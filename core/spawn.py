@@ -21,7 +21,8 @@ import shapely
 
 from .route import ReferencePath
 from .sensor import Visibility
-from .types import AgentType, ObstacleSet, _arr, _rect_corners
+from .shapes import rect_corners
+from .types import AgentType, ObstacleSet, _arr
 from .world import RoadMap
 
 
@@ -161,7 +162,7 @@ def _one(kind, cause, agent, x, y, heading, s, d, lanelet) -> SpawnPoints:
 
 
 def _footprint(x: float, y: float, h: float, p: AgentParams) -> shapely.Polygon:
-    return shapely.Polygon(_rect_corners(np.array(x), np.array(y), np.array(h), p.length, p.width))
+    return shapely.Polygon(rect_corners(np.array(x), np.array(y), np.array(h), p.length, p.width))
 
 
 @dataclass(frozen=True)

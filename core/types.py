@@ -294,9 +294,11 @@ class ObstacleSet:
         if not fps and k:
             import shapely
 
+            from .shapes import rect_corners
+
             fps = tuple(
                 shapely.polygons(
-                    _rect_corners(self.x, self.y, self.heading, self.length, self.width)
+                    rect_corners(self.x, self.y, self.heading, self.length, self.width)
                 )
             )
         if len(fps) != k:
@@ -348,14 +350,3 @@ class ObstacleSet:
             self.width[idx],
             tuple(self.footprints[i] for i in idx),
         )
-
-
-def _rect_corners(x, y, heading, length, width) -> np.ndarray:
-    """(K, 4, 2) corners of oriented rectangles (counter-clockwise)."""
-    c, s = np.cos(heading), np.sin(heading)
-    hl, hw = np.asarray(length) / 2, np.asarray(width) / 2
-    lx = np.stack([hl, -hl, -hl, hl], axis=-1)
-    ly = np.stack([hw, hw, -hw, -hw], axis=-1)
-    px = np.asarray(x)[..., None] + lx * c[..., None] - ly * s[..., None]
-    py = np.asarray(y)[..., None] + lx * s[..., None] + ly * c[..., None]
-    return np.stack([px, py], axis=-1)

@@ -1,6 +1,6 @@
 """The static world a scenario describes, in the project's own types.
 
-Only `core.scenario` builds these from CommonRoad; everything else reads them.
+Only `core.commonroad` builds these from CommonRoad; everything else reads them.
 Coordinates in m (map frame), angles in rad, times in s (the scenario's time step k sits
 at k * dt).
 """
@@ -15,7 +15,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from .metrics.geometry import rect_corners
+from .shapes import rectangles
 from .types import AgentType, _arr
 
 
@@ -148,16 +148,6 @@ class Obstacle:
         return rectangles(
             self.states[:, 0], self.states[:, 1], self.states[:, 2], self.length, self.width
         )
-
-
-def rectangles(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length, width) -> np.ndarray:
-    """(K,) oriented rectangles centred at (x, y) (each (K,)), as shapely polygons."""
-    return shapely.polygons(rect_corners(np.asarray(x), np.asarray(y), heading, length, width))
-
-
-def rectangle(x: float, y: float, heading: float, length: float, width: float) -> shapely.Polygon:
-    """Oriented rectangle centred at (x, y)."""
-    return rectangles(np.array([x]), np.array([y]), np.array([heading]), length, width)[0]
 
 
 @dataclass(frozen=True)

@@ -9,19 +9,9 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from occluscope.core.shapes import polygon_parts
+
 from .drawables import Color
-
-
-def polygon_parts(geom: BaseGeometry | None) -> list[shapely.Polygon]:
-    """The non-empty polygons of any geometry (lines and points are dropped)."""
-    if geom is None or geom.is_empty:
-        return []
-    return [p for p in shapely.get_parts(geom) if p.geom_type == "Polygon" and not p.is_empty] + [
-        q
-        for p in shapely.get_parts(geom)
-        if p.geom_type in ("MultiPolygon", "GeometryCollection")
-        for q in polygon_parts(p)
-    ]
 
 
 def triangulate(geom: BaseGeometry | None) -> tuple[np.ndarray, np.ndarray]:

@@ -382,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=DIR, help="output folder (default: the package's)")
     args = ap.parse_args(argv)
-    from occluscope.core.scenario import write_world
+    from occluscope.core.commonroad import write_world
 
     args.out.mkdir(parents=True, exist_ok=True)
     for base in BUILDERS:

@@ -71,14 +71,3 @@ def rect_distance(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2) -> np.ndarray:
     d21 = _corner_box_distance(-x2, -y2, ct, -st, a2, b2, a1, b1)
     dist = np.minimum(d12, d21)
     return np.where(rect_overlap(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2), 0.0, dist)
-
-
-def rect_corners(x, y, heading, length, width) -> np.ndarray:
-    """(..., 4, 2) corners of rectangles with full length/width (for tests and the UI)."""
-    c, s = np.cos(heading), np.sin(heading)
-    a, b = np.asarray(length) / 2, np.asarray(width) / 2
-    sx = np.array([1.0, -1.0, -1.0, 1.0])
-    sy = np.array([1.0, 1.0, -1.0, -1.0])
-    px = x[..., None] + (a * c)[..., None] * sx - (b * s)[..., None] * sy
-    py = y[..., None] + (a * s)[..., None] * sx + (b * c)[..., None] * sy
-    return np.stack([px, py], axis=-1)

@@ -3,7 +3,7 @@ output path is one line on stderr naming the input and the problem, a non-zero e
 (2 for user errors), never a traceback and never a partial output file.
 
 Every case runs `occluscope` as a subprocess, on scenario files made here from the
-generator's worlds (core.scenario.write_world) and then corrupted."""
+generator's worlds (core.commonroad.write_world) and then corrupted."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import pytest
 import shapely
 
 from occluscope.core import roads
-from occluscope.core.scenario import load_world, write_world
+from occluscope.core.commonroad import load_world, write_world
 from occluscope.core.types import AgentType
 from occluscope.core.world import Goal, Obstacle, PlanningProblem, World
 from occluscope.scenarios.generate import BOX, LANE, build

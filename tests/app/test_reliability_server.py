@@ -29,7 +29,7 @@ import zstandard
 
 from occluscope.app.server import INITIAL_LIMITS, Inspector, usable
 from occluscope.core.assess import Thresholds
-from occluscope.core.scenario import write_world
+from occluscope.core.commonroad import write_world
 from occluscope.scenarios.generate import BOX, LANE, build
 
 MAX_TIME = 1.0
@@ -446,7 +446,7 @@ def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkey
     """A client sends a dropdown value that is a path (inside and outside the scenario
     folder, relative, absolute), injects its own dropdown options, and out-of-range or
     non-finite slider values. No path is ever loaded, the server keeps working."""
-    import occluscope.core.scenario as sc
+    import occluscope.core.commonroad as sc
 
     outside = tmp_path / "outside"
     outside.mkdir()

@@ -295,7 +295,7 @@ def test_playback_advances(insp):
 
 
 def test_scenario_dir_and_switching(tmp_path):
-    from occluscope.core.scenario import write_world
+    from occluscope.core.commonroad import write_world
     from occluscope.scenarios.generate import build
 
     write_world(build("parked-cars-pedestrian-clear"), tmp_path / "my-street.xml")

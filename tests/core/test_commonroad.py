@@ -1,4 +1,4 @@
-"""core.scenario against the real commonroad-io: loading, writing, round trips, bad input."""
+"""core.commonroad against the real commonroad-io: loading, writing, round trips, bad input."""
 
 from __future__ import annotations
 
@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 import shapely
 
-from occluscope.core.scenario import (
+from occluscope.core.commonroad import (
     OPEN_END_STEP,
     ScenarioError,
     ScenarioWarning,
-    lanelet_polygon,
     load_world,
     write_world,
 )
+from occluscope.core.shapes import lanelet_polygon
 from occluscope.core.types import AgentType
 from occluscope.core.world import Goal, Lanelet, Obstacle, PlanningProblem, RoadMap, World
 
