@@ -1,8 +1,16 @@
-"""The closed loop: perceive, observe blind spots, plan, assess, move one dt.
+"""The closed loop over a scenario, as named stages, one scenario time step at a time:
 
-`simulate(world, config)` yields one `Frame` per step; a `Run` is the world, the config
-and the frames with the outcome. Frames are the single source for the browser view, the
-recordings and the JSON output. Nothing here knows about drawing.
+    perceive  which ground-truth obstacles the sensor detects          (`perceive`)
+    observe   visible / occluded areas, spawn points, phantoms         (`observe`)
+    plan      a `StepPlanner` turns the `Situation` into a `Decision`  (default: `FrenetPlanner`)
+    advance   the ego one step along the chosen trajectory             (`advance`)
+    check     collision with the ground truth, goal, time limit        (`collision`)
+
+`simulate(world, config, planner=...)` runs it and returns a `Run` (the world, the config,
+one `Frame` per step and the outcome). The planner hook is how a planner that is not
+occluscope's drives a scenario closed loop (see examples/02_bring_your_own_planner.py).
+Frames are the single source for the browser view, the recordings and the JSON output.
+Nothing here knows about drawing.
 """
 
 from __future__ import annotations
@@ -15,12 +23,13 @@ import numpy as np
 import shapely
 
 from . import planner as pl
-from .assess import Thresholds, Verdict, judge
+from .assess import Thresholds, Verdict
 from .events import Event
-from .metrics import MetricTable, evaluate, metric_names
-from .observe import Observer, OcclusionConfig
+from .metrics import MetricTable
+from .observe import Observation, Observer, OcclusionConfig
+from .planner import Decision, Reasons
 from .route import ReferencePath, reference_path_for
-from .sensor import Visibility
+from .sensor import BoundaryView, Shadows, Visibility
 from .shapes import rectangle
 from .spawn import SpawnPoints
 from .types import EgoParams, EgoState, ObstacleSet, PhantomPredictions, TrajectoryBatch
@@ -265,18 +274,84 @@ def prepare(world: World, cfg: SimConfig) -> tuple[list[int], ReferencePath]:
         raise SimulationError(f"{world.scenario_id}: {e}") from e
 
 
+@dataclass(frozen=True)
+class Situation:
+    """What a planner gets at one step of the closed loop (all of it as the ego knows it).
+
+    step: loop step (0 = the planning problem's start); ego: its state; kappa: the path
+    curvature of the trajectory it follows (1/m, 0 at the start); reference, route: the
+    reference path and the lanelet route to the goal; detected: the obstacles the sensor
+    sees now; observation: visible / occluded areas, spawn points and the phantom
+    predictions (empty when the occlusion module is off); predict_obstacles(t): the
+    detected obstacles' predicted motion on a planner's time grid t (s from now);
+    config: the run's configuration (ego parameters, thresholds, occlusion on/off).
+    """
+
+    step: int
+    ego: EgoState
+    kappa: float
+    reference: ReferencePath
+    route: tuple[int, ...]
+    detected: ObstacleSet
+    observation: Observation
+    predict_obstacles: Callable[[np.ndarray], PhantomPredictions]
+    config: SimConfig
+
+    @property
+    def phantoms(self) -> PhantomPredictions:
+        return self.observation.predictions
+
+
+StepPlanner = Callable[[Situation], Decision]
+"""The simulation's planner hook: a function of the situation that returns the decision
+(the candidates it considered and the one the ego follows). Default: `FrenetPlanner`."""
+
+
+@dataclass(frozen=True)
+class FrenetPlanner:
+    """occluscope's own planner as a hook: the funnel of `core.planner.plan` with the
+    occlusion check of the run's thresholds (none when the occlusion module is off)."""
+
+    config: pl.PlannerConfig
+    ego: EgoParams
+    thresholds: Thresholds
+    occlusion: bool = True
+
+    @staticmethod
+    def for_world(
+        world: World, route: list[int] | tuple[int, ...], cfg: SimConfig
+    ) -> FrenetPlanner:
+        """The planner of a run: the configured planner on the scenario's time step, at the
+        desired speed of the scenario."""
+        pcfg = cfg.planner
+        if abs(pcfg.dt - world.dt) > 1e-9:
+            pcfg = pl.replace_dt(pcfg, world.dt)
+        pcfg = replace(pcfg, desired_speed=desired_speed(world, list(route), cfg))
+        return FrenetPlanner(pcfg, cfg.ego, cfg.thresholds, cfg.occlusion)
+
+    def __call__(self, sit: Situation) -> Decision:
+        fs = pl.frenet_state(sit.reference, sit.ego, sit.kappa)
+        check = None
+        if self.occlusion:
+            check = pl.OcclusionCheck(sit.phantoms, self.thresholds, self.ego)
+        obstacles = sit.predict_obstacles(self.config.t)
+        return pl.plan(sit.reference, fs, self.ego, self.config, obstacles, check).decision()
+
+
 def simulate(
     world: World,
     cfg: SimConfig | None = None,
     on_frame: Callable[[Frame], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    planner: StepPlanner | None = None,
 ) -> Run:
     """Run the closed loop to its end. `on_frame` sees each frame as it is produced;
-    `should_stop` is polled each step (a stopped run ends with outcome time_limit)."""
+    `should_stop` is polled each step (a stopped run ends with outcome time_limit);
+    `planner` replaces occluscope's own planner (see `StepPlanner`)."""
     cfg = cfg or SimConfig()
     route, ref = prepare(world, cfg)
     frames: list[Frame] = []
-    it = steps(world, cfg, route, ref)
+    it = steps(world, cfg, route, ref, planner)
     outcome, coll_step, coll_with, final = "time_limit", None, None, None
     try:
         while True:
@@ -291,18 +366,73 @@ def simulate(
     return Run(world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with, final)
 
 
-def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) -> Iterator[Frame]:
-    """The closed loop as a generator of frames; its return value (StopIteration.value)
-    is (outcome, collision_step, collision_with, final ego state)."""
+# ------------------------------------------------------------------------------ stages
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the sensor sees of the ground truth from one pose: the detected obstacles, and
+    the shadows and boundary view computed on the way (reused by the observation)."""
+
+    detected: ObstacleSet
+    shadows: Shadows
+    boundary: BoundaryView
+    ms: float
+
+
+def perceive(observer: Observer, ego: EgoState, ground_truth: ObstacleSet) -> Perception:
+    """Which ground-truth obstacles the sensor detects from the ego pose."""
+    t0 = time.perf_counter()
+    shadows, boundary, mask = observer.detect(ego, ground_truth)
+    return Perception(
+        ground_truth.subset(mask), shadows, boundary, (time.perf_counter() - t0) * 1e3
+    )
+
+
+def observe(observer: Observer, ego: EgoState, seen: Perception, occlusion: bool) -> Observation:
+    """Blind spots and phantoms for the ego pose, with only the detected obstacles as
+    occluders (the ego knows nothing else); no phantoms when the occlusion module is off."""
+    obs = observer.observe(ego, seen.detected, boundary=seen.boundary, shadows=seen.shadows)
+    if occlusion:
+        return obs
+    return replace(obs, predictions=PhantomPredictions.empty(obs.predictions.t))
+
+
+def advance(ego: EgoState, traj: TrajectoryBatch, chosen: int, dt: float) -> EgoState:
+    """The ego one step along the chosen trajectory (speed never below 0)."""
+    return EgoState(
+        float(traj.x[chosen, 1]),
+        float(traj.y[chosen, 1]),
+        float(traj.heading[chosen, 1]),
+        max(float(traj.v[chosen, 1]), 0.0),
+        float(traj.a[chosen, 1]),
+        ego.time + dt,
+    )
+
+
+def collision(ground_truth: ObstacleSet, ego: EgoState, params: EgoParams) -> int | None:
+    """Id of the first ground-truth obstacle whose footprint meets the ego's, or None."""
+    if not ground_truth.n:
+        return None
+    fp = rectangle(ego.x, ego.y, ego.heading, params.length, params.width)
+    inter = shapely.intersects(np.array(ground_truth.footprints, dtype=object), fp)
+    return int(ground_truth.ids[np.flatnonzero(inter)[0]]) if np.any(inter) else None
+
+
+def steps(
+    world: World,
+    cfg: SimConfig,
+    route: list[int],
+    ref: ReferencePath,
+    planner: StepPlanner | None = None,
+) -> Iterator[Frame]:
+    """The closed loop as a generator of frames: perceive, observe, plan, advance and
+    check for collisions, once per scenario time step. Its return value
+    (StopIteration.value) is (outcome, collision_step, collision_with, final ego state)."""
     p = world.problem
     dt = world.dt
-    pcfg = cfg.planner
-    if abs(pcfg.dt - dt) > 1e-9:
-        pcfg = pl.replace_dt(pcfg, dt)
-    vdes = desired_speed(world, route, cfg)
-    pcfg = replace(pcfg, desired_speed=vdes)
+    planner = planner or FrenetPlanner.for_world(world, route, cfg)
     observer = Observer(world.road, ref, cfg.perception)
-    names = tuple(metric_names())
     goal_ids = set(world.problem.goal.lanelets)
     ego = EgoState(p.x, p.y, p.heading, p.v, 0.0, p.time)
     step0 = int(round(p.time / dt))
@@ -312,77 +442,32 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
     k = 0
     gt = obstacles_at(world, step0)
     while True:
-        timings: dict[str, float] = {}
-        events: list[Event] = []
         t_step = time.perf_counter()
-        # Perceive: which ground-truth obstacles does the sensor see?
-        t0 = time.perf_counter()
-        shadows_gt, bview, mask = observer.detect(ego, gt)
-        detected = gt.subset(mask)
-        timings["perceive"] = (time.perf_counter() - t0) * 1e3
-        for oid in detected.ids:
+        events: list[Event] = []
+        seen = perceive(observer, ego, gt)
+        for oid in seen.detected.ids:
             if int(oid) not in ever_detected:
                 ever_detected.add(int(oid))
-                o = world.obstacle_by_id[int(oid)]
                 if k > 0:
-                    events.append(Event.detected(o.role, int(oid)))
-        # Observe blind spots and phantoms (the ego knows only what it detected); the
-        # detected obstacles' shadows are those of the ground-truth pass.
-        obs = observer.observe(ego, detected, boundary=bview, shadows=shadows_gt)
-        timings.update(obs.timings)
-        preds = obs.predictions if cfg.occlusion else PhantomPredictions.empty(obs.predictions.t)
-        # Plan.
-        t0 = time.perf_counter()
-        fs = pl.frenet_state(ref, ego, kappa)
-        cand = pl.sample(ref, fs, pcfg)
-        traj = cand.traj
-        feas = pl.feasibility(cand, cfg.ego, pcfg)
-        obst_pred = obstacle_predictions(
-            world, tuple(int(i) for i in detected.ids), step0 + k, traj.t
+                    events.append(Event.detected(world.obstacle_by_id[int(oid)].role, int(oid)))
+        obs = observe(observer, ego, seen, cfg.occlusion)
+        ids = tuple(int(i) for i in seen.detected.ids)
+        now = step0 + k
+        sit = Situation(
+            step=k,
+            ego=ego,
+            kappa=kappa,
+            reference=ref,
+            route=tuple(route),
+            detected=seen.detected,
+            observation=obs,
+            predict_obstacles=lambda t, ids=ids, now=now: obstacle_predictions(world, ids, now, t),
+            config=cfg,
         )
-        # Known obstacles matter only for feasible candidates (the funnel's next stage).
-        rows = np.flatnonzero(feas.ok)
-        known = pl.obstacle_table(traj.take(rows), obst_pred, cfg.ego)
-        known = known.expand(rows, traj.n) if known is not None else None
-        costs = pl.costs(cand, pcfg, obst_pred, cfg.ego, table=known)
-        free = pl.collision_free(cand, obst_pred, cfg.ego, table=known)
-        timings["planning"] = (time.perf_counter() - t0) * 1e3
-        # Assess against the phantoms.
-        table: MetricTable | None = None
-        verdict: Verdict | None = None
-        valid = np.ones(traj.n, dtype=bool)
-        if cfg.occlusion:
-            t0 = time.perf_counter()
-            table = _assess_funnel(traj, preds, cfg, names, feas.ok & free)
-            timings["metrics"] = (time.perf_counter() - t0) * 1e3
-            t0 = time.perf_counter()
-            verdict = judge(table, cfg.thresholds)
-            valid = verdict.valid
-            timings["assessment"] = (time.perf_counter() - t0) * 1e3
-        choice = pl.choose(
-            feas.ok, costs.total, free, valid if cfg.occlusion else None, end_speed=cand.v_end
-        )
-        emergency = False
-        chosen = int(choice.index)
-        if chosen < 0:
-            stop = pl.emergency_stop(ref, fs, pcfg, cfg.ego)
-            traj = _concat(traj, stop)
-            chosen = traj.n - 1
-            emergency = True
-            feas_ok = np.concatenate([feas.ok, [True]])
-            free = np.concatenate([free, [True]])
-            valid = np.concatenate([valid, [False]])
-            cost_total = np.concatenate([costs.total, [np.nan]])
-            if table is not None:
-                table = _assess_funnel(traj, preds, cfg, names, feas_ok & free)
-                verdict = judge(table, cfg.thresholds)
-            reasons = _reasons(feas, ("emergency stop",))
-        else:
-            feas_ok = feas.ok
-            cost_total = costs.total
-            reasons = _reasons(feas)
-        if choice.fallback or emergency:
+        dec = planner(sit)
+        if dec.fallback:
             events.append(Event.fallback())
+        timings = {"perceive": seen.ms, **obs.timings, **dec.timings}
         timings["step"] = (time.perf_counter() - t_step) * 1e3
         frame = Frame(
             step=k,
@@ -391,117 +476,42 @@ def steps(world: World, cfg: SimConfig, route: list[int], ref: ReferencePath) ->
             ego_s=obs.ego_s,
             ego_d=obs.ego_d,
             obstacles=gt,
-            detected=tuple(int(i) for i in detected.ids),
+            detected=ids,
             visibility=obs.visibility,
             spawn=obs.spawn,
-            predictions=preds,
-            candidates=traj,
-            feasible=feas_ok,
-            collision_free=free,
-            valid=valid,
-            infeasible_reason=reasons,
-            cost=cost_total,
-            metrics=table,
-            verdict=verdict,
-            chosen=chosen,
-            fallback=bool(choice.fallback or emergency),
-            emergency=emergency,
+            predictions=obs.predictions,
+            candidates=dec.candidates,
+            feasible=dec.feasible,
+            collision_free=dec.collision_free,
+            valid=dec.valid,
+            infeasible_reason=dec.reasons,
+            cost=dec.cost,
+            metrics=dec.metrics,
+            verdict=dec.verdict,
+            chosen=dec.chosen,
+            fallback=dec.fallback,
+            emergency=dec.emergency,
             events=tuple(events),
             timings=timings,
         )
-        # Move one dt along the chosen trajectory.
-        nxt = EgoState(
-            float(traj.x[chosen, 1]),
-            float(traj.y[chosen, 1]),
-            float(traj.heading[chosen, 1]),
-            max(float(traj.v[chosen, 1]), 0.0),
-            float(traj.a[chosen, 1]),
-            ego.time + dt,
-        )
-        # Collisions against ground truth at the new time.
-        gt_next = obstacles_at(world, step0 + k + 1)
-        fp = rectangle(nxt.x, nxt.y, nxt.heading, cfg.ego.length, cfg.ego.width)
-        hit = None
-        if gt_next.n:
-            inter = shapely.intersects(np.array(gt_next.footprints, dtype=object), fp)
-            if np.any(inter):
-                hit = int(gt_next.ids[np.flatnonzero(inter)[0]])
+        nxt = advance(ego, dec.candidates, dec.chosen, dt)
+        gt_next = obstacles_at(world, now + 1)
+        hit = collision(gt_next, nxt, cfg.ego)
         if hit is not None:
-            role = world.obstacle_by_id[hit].role
-            frame = _with_events(frame, Event.collision(role, hit))
-            yield frame
+            yield _with_events(frame, Event.collision(world.obstacle_by_id[hit].role, hit))
             return "collision", k + 1, hit, nxt
         if _goal_reached(world, nxt, goal_ids):
-            frame = _with_events(frame, Event.goal_reached())
-            yield frame
+            yield _with_events(frame, Event.goal_reached())
             return "goal_reached", None, None, nxt
         if nxt.time > t_end + 1e-9:
-            frame = _with_events(frame, Event.time_limit())
-            yield frame
+            yield _with_events(frame, Event.time_limit())
             return "time_limit", None, None, nxt
         yield frame
         ego = nxt
         gt = gt_next
-        kappa = float(traj.kappa[chosen, 1])
+        kappa = float(dec.candidates.kappa[dec.chosen, 1])
         k += 1
-
-
-def _assess_funnel(
-    traj: TrajectoryBatch,
-    preds: PhantomPredictions,
-    cfg: SimConfig,
-    names: tuple[str, ...],
-    usable: np.ndarray,
-) -> MetricTable:
-    """The occlusion metrics inside the evaluation funnel: only for feasible,
-    collision-free candidates (the others are rejected already); their rows are
-    undefined."""
-    rows = np.flatnonzero(usable)
-    return evaluate(traj.take(rows), preds, cfg.ego, names).expand(rows, traj.n)
 
 
 def _with_events(frame: Frame, event: Event) -> Frame:
     return replace(frame, events=frame.events + (event,))
-
-
-@dataclass(frozen=True)
-class Reasons:
-    """Why each candidate is infeasible, looked up on demand: checks maps a feasibility
-    check name to its (N,) pass mask; extra names candidates appended after sampling
-    (the emergency stop). `reasons[i]` is a comma-separated text ("" when feasible)."""
-
-    checks: dict[str, np.ndarray]
-    n: int
-    extra: tuple[str, ...] = ()
-
-    def __len__(self) -> int:
-        return self.n + len(self.extra)
-
-    def __getitem__(self, i: int) -> str:
-        if i >= self.n:
-            return self.extra[i - self.n]
-        return ", ".join(name for name, ok in self.checks.items() if not ok[i])
-
-
-def _reasons(feas, extra: tuple[str, ...] = ()) -> Reasons:
-    checks = {name: getattr(feas, name) for name in feas.check_names}
-    return Reasons(checks, len(feas.ok), extra)
-
-
-def _concat(a: TrajectoryBatch, b: TrajectoryBatch) -> TrajectoryBatch:
-    def cat(x, y):
-        if x is None or y is None:
-            return None
-        return np.concatenate([x, y])
-
-    return TrajectoryBatch(
-        t=a.t,
-        x=cat(a.x, b.x),
-        y=cat(a.y, b.y),
-        heading=cat(a.heading, b.heading),
-        v=cat(a.v, b.v),
-        a=cat(a.a, b.a),
-        kappa=cat(a.kappa, b.kappa),
-        s=cat(a.s, b.s),
-        d=cat(a.d, b.d),
-    )

@@ -22,7 +22,7 @@ import shapely
 from .route import ReferencePath
 from .sensor import Visibility
 from .shapes import rect_corners
-from .types import AgentType, ObstacleSet, _arr
+from .types import AgentType, Batched, ObstacleSet, _arr
 from .world import RoadMap
 
 
@@ -107,7 +107,7 @@ class SpawnConfig:
 
 
 @dataclass(frozen=True)
-class SpawnPoints:
+class SpawnPoints(Batched):
     """S spawn points. kind: (S,) SpawnKind codes; cause: (S,) id of the occluding
     obstacle, -1 for the road boundary; agent: (S,) AgentType codes; x, y (m), heading
     (rad) of the phantom; s, d (m): Frenet position on the reference path; lanelet: (S,)
@@ -145,16 +145,11 @@ class SpawnPoints:
             for k, a in zip(self.kind, self.agent, strict=True)
         ]
 
-    @staticmethod
-    def concat(parts: list[SpawnPoints]) -> SpawnPoints:
+    @classmethod
+    def concat(cls, parts: list[SpawnPoints]) -> SpawnPoints:
         if not parts:
             return SpawnPoints(*(np.zeros(0) for _ in range(9)))
-        return SpawnPoints(
-            *(
-                np.concatenate([getattr(p, f) for p in parts])
-                for f in SpawnPoints.__dataclass_fields__
-            )
-        )
+        return super().concat(parts)
 
 
 def _one(kind, cause, agent, x, y, heading, s, d, lanelet) -> SpawnPoints:

@@ -8,7 +8,9 @@ candidates and (predictions P x timesteps T) for phantom agents; both share one 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -42,6 +44,45 @@ def _arr(name: str, value, ndim: int | None = None, shape: tuple | None = None) 
         raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
     a.setflags(write=False)
     return a
+
+
+class Batched:
+    """Field-wise `take` and `concat` for frozen batches: every field holds one entry per
+    element along axis 0 (an array or a tuple), except the fields named in `shared` (such
+    as the common time grid), which are the batch's own; None fields stay None."""
+
+    shared: ClassVar[tuple[str, ...]] = ()
+
+    def take(self, index: Any) -> Self:
+        """The elements at `index` (indices, a boolean mask or a slice), in that order."""
+
+        def pick(name: str, v: Any) -> Any:
+            if v is None or name in self.shared:
+                return v
+            if isinstance(v, tuple):
+                return tuple(v[i] for i in np.arange(len(v))[index].reshape(-1))
+            return v[index]
+
+        return type(self)(**{f.name: pick(f.name, getattr(self, f.name)) for f in fields(self)})
+
+    @classmethod
+    def concat(cls, parts: Sequence[Self]) -> Self:
+        """One batch of the elements of `parts` (at least one), in order; shared fields are
+        taken from the first part."""
+        if not parts:
+            raise ValueError(f"{cls.__name__}.concat needs at least one part")
+        out: dict[str, Any] = {}
+        for f in fields(cls):  # type: ignore[arg-type]
+            vals = [getattr(p, f.name) for p in parts]
+            if f.name in cls.shared:
+                out[f.name] = vals[0]
+            elif any(v is None for v in vals):
+                out[f.name] = None
+            elif isinstance(vals[0], tuple):
+                out[f.name] = tuple(x for v in vals for x in v)
+            else:
+                out[f.name] = np.concatenate(vals)
+        return cls(**out)
 
 
 @dataclass(frozen=True)
@@ -114,7 +155,7 @@ class EgoState:
 
 
 @dataclass(frozen=True)
-class TrajectoryBatch:
+class TrajectoryBatch(Batched):
     """N candidate ego trajectories on a shared time grid.
 
     t: (T,) s from the planning instant (t[0] = 0). x, y (m), heading (rad), v (m/s),
@@ -131,6 +172,8 @@ class TrajectoryBatch:
     kappa: np.ndarray | None = None
     s: np.ndarray | None = None
     d: np.ndarray | None = None
+
+    shared: ClassVar[tuple[str, ...]] = ("t",)
 
     def __post_init__(self) -> None:
         t = _arr("t", self.t, ndim=1)
@@ -155,27 +198,9 @@ class TrajectoryBatch:
     def steps(self) -> int:
         return self.x.shape[1]
 
-    def take(self, index: np.ndarray | list[int] | slice) -> TrajectoryBatch:
-        """A sub-batch of the given trajectory indices."""
-
-        def pick(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[index]
-
-        return TrajectoryBatch(
-            t=self.t,
-            x=self.x[index],
-            y=self.y[index],
-            heading=self.heading[index],
-            v=self.v[index],
-            a=self.a[index],
-            kappa=pick(self.kappa),
-            s=pick(self.s),
-            d=pick(self.d),
-        )
-
 
 @dataclass(frozen=True)
-class PhantomPredictions:
+class PhantomPredictions(Batched):
     """Predicted motion of P phantom-agent traces on the time grid t (T,).
 
     One agent may have several traces (one per route). agent: (P,) int agent id;
@@ -202,6 +227,8 @@ class PhantomPredictions:
     occ_length: np.ndarray
     occ_width: np.ndarray
     route: tuple[tuple[int, ...], ...] = field(default=())
+
+    shared: ClassVar[tuple[str, ...]] = ("t",)
 
     def __post_init__(self) -> None:
         t = _arr("t", self.t, ndim=1)
@@ -255,7 +282,7 @@ class PhantomPredictions:
 
 
 @dataclass(frozen=True)
-class ObstacleSet:
+class ObstacleSet(Batched):
     """K obstacles at one instant, as the sensor model and spawn-point search see them.
 
     ids: (K,) int; kind: (K,) AgentType codes; static: (K,) bool; x, y (m), heading (rad),
@@ -337,16 +364,5 @@ class ObstacleSet:
         )
 
     def subset(self, mask_or_index) -> ObstacleSet:
-        idx = np.arange(self.n)[mask_or_index]
-        return ObstacleSet(
-            self.ids[idx],
-            self.kind[idx],
-            self.static[idx],
-            self.x[idx],
-            self.y[idx],
-            self.heading[idx],
-            self.v[idx],
-            self.length[idx],
-            self.width[idx],
-            tuple(self.footprints[i] for i in idx),
-        )
+        """The obstacles selected by a boolean mask or an index array."""
+        return self.take(mask_or_index)

@@ -8,6 +8,7 @@ float64, every segment of every step, one Python loop per (trajectory, predictio
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -150,9 +151,7 @@ def test_no_runtime_warnings_on_degenerate_trajectories():
     px = preds.x.copy()
     px[1, 20:] = np.nan  # a trace that leaves the road network
     traj = type(traj)(t=traj.t, x=x, y=traj.y, heading=traj.heading, v=v, a=traj.a)
-    fields = {f: getattr(preds, f) for f in preds.__dataclass_fields__}
-    fields["x"] = px
-    preds = type(preds)(**fields)
+    preds = dataclasses.replace(preds, x=px)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         table = evaluate(traj, preds, ego)

@@ -12,6 +12,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from occluscope.core import planner as pl
+from occluscope.core.assess import Thresholds, judge
+from occluscope.core.metrics import MetricTable
 from occluscope.core.roads import arc, straight
 from occluscope.core.route import ReferencePath
 from occluscope.core.types import EgoParams, EgoState, PhantomPredictions, TrajectoryBatch
@@ -483,9 +485,20 @@ def test_plan_runs_the_funnel(line):
     p = pl.plan(line, ego_state, EGO, cfg)
     assert not p.choice.fallback and p.valid is None and p.trajectory.n == 1
     assert p.candidates.v_end[p.choice.index] == pytest.approx(10.0)
-    assert set(p.timings) >= {"sample", "feasibility", "costs", "collision", "judge", "total"}
-    # The occlusion judge rejects everything: brake (the stop samples, not an emergency).
-    p2 = pl.plan(line, ego_state, EGO, cfg, judge=lambda b: np.zeros(b.n, bool))
+    assert set(p.timings) == {"planning", "total"}
+
+    def reject_all(traj, usable):
+        """An occlusion check that finds every candidate too risky."""
+        n = traj.n
+        table = MetricTable(
+            ("risk",), np.ones((n, 1)), np.zeros((n, 1), int), np.ones((n, 1), bool)
+        )
+        return table, judge(table, Thresholds(risk=0.5)), {"metrics": 0.0, "assessment": 0.0}
+
+    # The occlusion check rejects everything: brake (the stop samples, not an emergency).
+    p2 = pl.plan(line, ego_state, EGO, cfg, occlusion=reject_all)
+    assert set(p2.timings) == {"planning", "metrics", "assessment", "total"}
+    assert not p2.valid.any() and p2.decision().fallback
     assert p2.choice.fallback and not p2.choice.emergency
     assert p2.candidates.v_end[p2.choice.index] == 0.0
     # A parked car 20 m ahead: straight on at 10 m/s collides; the choice avoids it.
@@ -500,6 +513,13 @@ def test_plan_runs_the_funnel(line):
     assert p4.choice.emergency and p4.emergency is not None
     assert p4.batch.n == p4.candidates.n + 1 and p4.chosen_index == p4.candidates.n
     assert p4.trajectory.v[0, -1] == 0.0
+    d = p4.decision()
+    assert d.emergency and d.fallback and d.chosen == p4.candidates.n
+    assert d.feasible[-1] and d.collision_free[-1] and d.valid.all() and np.isnan(d.cost[-1])
+    assert d.reasons[d.chosen] == "emergency stop"
+    # With an occlusion check the stop is judged too, and never counted as valid.
+    p5 = pl.plan(line, ego_state, EGO, cfg, obstacles=box, occlusion=reject_all)
+    assert p5.metrics.n == p5.batch.n and not p5.valid[-1]
 
 
 def test_three_thousand_samples(line):

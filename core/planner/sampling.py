@@ -1,0 +1,169 @@
+"""Sampling the candidate trajectories, and the emergency stop.
+
+After the baseline planner of the paper ("Simulation Setup and Scenarios"): trajectories
+are sampled in the Frenet frame of the reference path (Werling et al. 2010), checked for
+kinematic feasibility, ranked by weighted costs, checked for collisions with the detected
+obstacles' predicted motion and finally (optionally) judged by the occlusion module. The
+chosen trajectory is the cheapest that passes every stage; if none does, a braking
+trajectory is the fallback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..route import ReferencePath
+from ..types import EgoParams, TrajectoryBatch
+from .config import PlannerConfig
+from .frenet import _V_EPS, FrenetState, _cartesian, _ref_at, frenet_to_cartesian
+from .polynomials import (
+    _int_sq,
+    _lateral_in_s,
+    _poly_eval,
+    _trapezoid,
+    quartic_coeffs,
+    quartic_end_distance,
+    quintic_coeffs,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Candidates:
+    """Sampled trajectories with their sample parameters.
+
+    traj: (N, T) Cartesian states with s, d filled. d_end (m), v_end (m/s), t_end (s):
+    (N,) sample parameters. s_dot, s_ddot, d_dot, d_ddot: (N, T) Frenet time
+    derivatives; jerk_lon, jerk_lat: (N, T) Frenet jerks in m/s^3 (for inspection);
+    lat_in_s: (N,) True where d was planned as a function of s (low-speed mode).
+    jerk_lon_sq, jerk_lat_sq: (N,) integrals of the squared jerks over the horizon in
+    m^2/s^5: exact for polynomials in time, trapezoidal rule on the grid for d(s).
+    """
+
+    traj: TrajectoryBatch
+    d_end: np.ndarray
+    v_end: np.ndarray
+    t_end: np.ndarray
+    s_dot: np.ndarray
+    s_ddot: np.ndarray
+    d_dot: np.ndarray
+    d_ddot: np.ndarray
+    jerk_lon: np.ndarray
+    jerk_lat: np.ndarray
+    lat_in_s: np.ndarray
+    jerk_lon_sq: np.ndarray
+    jerk_lat_sq: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.traj.n
+
+    def index_of(self, d_end: float, v_end: float, t_end: float) -> int:
+        """Index of the sample closest to the given parameters."""
+        err = np.abs(self.d_end - d_end) + np.abs(self.v_end - v_end) + np.abs(self.t_end - t_end)
+        return int(np.argmin(err))
+
+
+def sample(ref: ReferencePath, state: FrenetState, cfg: PlannerConfig) -> Candidates:
+    """All candidates of the sampling grid from the current Frenet state."""
+    t = cfg.t
+    ts, vs, ds = cfg.t_samples, cfg.v_samples, cfg.d_samples
+    nt, nv, nd = ts.size, vs.size, ds.size
+    n = nt * nv * nd
+    k = np.arange(n)
+    t_end, v_end, d_end = ts[k // (nv * nd)], vs[(k // nd) % nv], ds[k % nd]
+
+    # Longitudinal quartic, then constant speed: one profile per (t_end, v_end).
+    lt, lv = np.repeat(ts, nv), np.tile(vs, nt)
+    lrow = k // nd
+    tt = np.minimum(t[None, :], lt[:, None])
+    after = t[None, :] > lt[:, None]
+    cl = quartic_coeffs(state.s, state.s_dot, state.s_ddot, lv, 0.0, lt)
+    s, s_dot, s_ddot, jerk_lon = _poly_eval(cl, tt)
+    s = s + np.where(after, lv[:, None] * (t[None, :] - lt[:, None]), 0.0)
+    s_dot = np.where(after, lv[:, None], s_dot)
+    s_ddot = np.where(after, 0.0, s_ddot)
+    jerk_lon = np.where(after, 0.0, jerk_lon)
+    jerk_lon_sq = _int_sq(cl[3:], lt, first=3)
+    run = quartic_end_distance(cl, lt)
+    low = s_dot.min(axis=1) < cfg.low_speed
+    refs = tuple(z[lrow] for z in _ref_at(ref, s))
+    s, s_dot, s_ddot, jerk_lon = s[lrow], s_dot[lrow], s_ddot[lrow], jerk_lon[lrow]
+    lat_in_s = low[lrow]
+
+    # Lateral quintic in time: one profile per (t_end, d_end); rows in low-speed mode are
+    # overwritten below.
+    qt, qd = np.repeat(ts, nd), np.tile(ds, nt)
+    c = quintic_coeffs(state.d, state.d_dot, state.d_ddot, qd, 0.0, 0.0, qt)
+    qaft = t[None, :] > qt[:, None]
+    dq, vq, aq, jq = _poly_eval(c, np.minimum(t[None, :], qt[:, None]))
+    dq = np.where(qaft, qd[:, None], dq)
+    vq, aq, jq = (np.where(qaft, 0.0, z) for z in (vq, aq, jq))
+    qrow = (k // (nv * nd)) * nd + k % nd
+    d, d_dot, d_ddot, jerk_lat = dq[qrow], vq[qrow], aq[qrow], jq[qrow]
+    jerk_lat_sq = _int_sq(c[3:], qt, first=3)[qrow]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.where(np.abs(s_dot) > _V_EPS, s_dot, _V_EPS)
+    dp = d_dot * inv
+    dpp = (d_ddot - dp * s_ddot) * inv**2
+
+    # Lateral quintic in arc length (low speed).
+    il = np.flatnonzero(lat_in_s)
+    if il.size:
+        dp0, dpp0 = state.spatial()
+        x = s[il] - state.s
+        di, pi, ppi, pppi = _lateral_in_s(
+            x, run[lrow[il]], state.d, dp0, dpp0, d_end[il], cfg.min_lateral_run
+        )
+        sd, sdd, sj = s_dot[il], s_ddot[il], jerk_lon[il]
+        d[il], dp[il], dpp[il] = di, pi, ppi
+        d_dot[il] = pi * sd
+        d_ddot[il] = ppi * sd**2 + pi * sdd
+        jerk_lat[il] = pppi * sd**3 + 3 * ppi * sd * sdd + pi * sj
+        jerk_lat_sq[il] = (jerk_lat[il] ** 2) @ _trapezoid(t)
+
+    x, y, heading, v, a, kappa = _cartesian(refs, s_dot, s_ddot, d, dp, dpp)
+    traj = TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=a, kappa=kappa, s=s, d=d)
+    return Candidates(
+        traj=traj,
+        d_end=d_end,
+        v_end=v_end,
+        t_end=t_end,
+        s_dot=s_dot,
+        s_ddot=s_ddot,
+        d_dot=d_dot,
+        d_ddot=d_ddot,
+        jerk_lon=jerk_lon,
+        jerk_lat=jerk_lat,
+        lat_in_s=lat_in_s,
+        jerk_lon_sq=jerk_lon_sq[lrow],
+        jerk_lat_sq=jerk_lat_sq,
+    )
+
+
+def emergency_stop(
+    ref: ReferencePath, state: FrenetState, cfg: PlannerConfig, ego: EgoParams
+) -> TrajectoryBatch:
+    """One trajectory braking at ego.max_decel along the path until standstill.
+
+    The lateral offset stays at the current d; a heading offset to the path is
+    straightened out over the stopping distance (a quintic in s back to d, 0, 0).
+    """
+    t = cfg.t
+    v0 = max(state.s_dot, 0.0)
+    dec = ego.max_decel
+    t_stop = v0 / dec
+    tt = np.minimum(t, t_stop)
+    s = state.s + v0 * tt - 0.5 * dec * tt**2
+    s_dot = np.maximum(v0 - dec * tt, 0.0)
+    s_ddot = np.where(t < t_stop, -dec, 0.0)
+    run = np.array([v0**2 / (2 * dec)])
+    dp0, dpp0 = state.spatial()
+    d, dp, dpp, _ = _lateral_in_s(
+        (s - state.s)[None], run, state.d, dp0, dpp0, np.array([state.d]), cfg.min_lateral_run
+    )
+    x, y, heading, v, a, kappa = frenet_to_cartesian(
+        ref, s[None], s_dot[None], s_ddot[None], d, dp, dpp
+    )
+    return TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=a, kappa=kappa, s=s[None], d=d)
