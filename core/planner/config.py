@@ -1,9 +1,8 @@
 """Configuration of the Frenet sampling planner: the sampling grid, limits and cost
 weights, on a time grid of dt.
 
-Cartesian states (x, y, heading, v, a, curvature) follow exactly from the Frenet states
-with the reference path's heading, kappa and dkappa (the standard Frenet-to-Cartesian
-transformation). x, y are the centre of the ego rectangle.
+Grid of samples: N = n_t x n_v x n_d, flattened in that order (t_end slowest, d_end
+fastest). Default 4 x 11 x 7 = 308; e.g. n_t=8, n_v=25, n_d=15 gives 3,000.
 """
 
 from __future__ import annotations

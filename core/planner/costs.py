@@ -1,8 +1,5 @@
 """Weighted costs of the candidates.
 
-Grid of samples: N = n_t x n_v x n_d, flattened in that order (t_end slowest, d_end
-fastest). Default 4 x 11 x 7 = 308; e.g. n_t=8, n_v=25, n_d=15 gives 3,000.
-
 Costs (each multiplied by its weight; defaults are the paper's baseline weights):
 
 - jerk_lat: integral over the horizon of the squared lateral Frenet jerk d_dddot(t)^2

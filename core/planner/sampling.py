@@ -1,11 +1,17 @@
 """Sampling the candidate trajectories, and the emergency stop.
 
-After the baseline planner of the paper ("Simulation Setup and Scenarios"): trajectories
-are sampled in the Frenet frame of the reference path (Werling et al. 2010), checked for
-kinematic feasibility, ranked by weighted costs, checked for collisions with the detected
-obstacles' predicted motion and finally (optionally) judged by the occlusion module. The
-chosen trajectory is the cheapest that passes every stage; if none does, a braking
-trajectory is the fallback.
+Sampling. Longitudinal motion s(t) is a quartic ("velocity keeping") from the current
+(s, s_dot, s_ddot) to (s_dot = v_end, s_ddot = 0) at t_end; lateral motion d(t) is a
+quintic from the current (d, d_dot, d_ddot) to (d_end, 0, 0) at t_end. After t_end the
+motion continues at the end state (constant v_end, constant d_end), so every candidate
+has the same T points. Candidates whose speed along the path drops below
+`PlannerConfig.low_speed` anywhere on the horizon plan the lateral motion as a quintic in
+arc length instead, d(s) from (d, d', d'') to (d_end, 0, 0) over the distance covered by
+t_end (Werling's low-speed mode): the lateral offset then cannot change without forward
+motion, so heading and curvature stay sane down to standstill. A candidate that moves
+less than `min_lateral_run` keeps its offset (it cannot reach d_end).
+
+Grid of samples: see `config`.
 """
 
 from __future__ import annotations
