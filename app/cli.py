@@ -67,6 +67,7 @@ def parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
+    sub.add_parser("metrics", help="the metrics, how their limits read, units and ranges")
 
     thr_help = (
         "occlusion limit NAME=VALUE; maxima: harm, risk, cp, btn; minima: ttc, wttc, "
@@ -153,6 +154,11 @@ def _dispatch(args) -> int:
         for name, text in scenarios.BUNDLED.items():
             mark = "" if scenarios.path_of(name).is_file() else "  (file missing)"
             print(f"{name:30} {text}{mark}")
+        return 0
+    if args.command == "metrics":
+        from .common import metric_table
+
+        print(metric_table())
         return 0
     if args.command == "run":
         from .runs import cmd_run

@@ -154,3 +154,25 @@ class Progress:
             self.stream.write("\n")
         self.stream.write(f"{self.label}: {self.done}/{self.total} done\n")
         self.stream.flush()
+
+
+def metric_table() -> str:
+    """The registered metrics as a Markdown table: what each measures, how a limit on it
+    reads, its unit and the sensible range of a limit (what each metric declares)."""
+    from occluscope.core.assess import NAMES
+    from occluscope.core.metrics import METRICS
+
+    rows = [
+        "| metric | limit | unit | limit range | no conflict | definition |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in NAMES:
+        m = METRICS[name]
+        lo, hi = m.limit_range
+        scale = ", log scale" if m.log_scale else ""
+        limit = "maximum (value <= limit)" if m.is_maximum else "minimum (value >= limit)"
+        rows.append(
+            f"| `{name}` | {limit} | {m.unit or '-'} | {lo:g} to {hi:g}{scale} "
+            f"| {m.no_conflict:g} | {m.summary} |"
+        )
+    return "\n".join(rows)

@@ -147,3 +147,14 @@ def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
     assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 3
     assert 0 < probe["min"] <= probe["median"] <= probe["max"]
     assert "machine speed probe" in r.stdout
+
+
+def test_readme_metric_table_is_what_the_metrics_declare() -> None:
+    from occluscope.app.common import metric_table
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert metric_table() in readme
+    out = subprocess.run(
+        [sys.executable, "-m", "occluscope.app.cli", "metrics"], capture_output=True, text=True
+    )
+    assert out.returncode == 0 and out.stdout.strip() == metric_table()

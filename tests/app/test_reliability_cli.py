@@ -1,4 +1,4 @@
-"""Bad input through the real command line (issue 8): every broken file, option and
+"""Bad input through the real command line: every broken file, option and
 output path is one line on stderr naming the input and the problem, a non-zero exit code
 (2 for user errors), never a traceback and never a partial output file.
 
