@@ -22,6 +22,14 @@ def _num(v: float | None) -> float | None | str:
     return round(v, 6)
 
 
+def metric_declarations() -> dict[str, dict[str, str]]:
+    """How to read each metric's values and limits: {name: {"limit": "max" | "min",
+    "unit": "s" | "m" | ""}}, from what each metric declares."""
+    from .metrics import METRICS
+
+    return {n: {"limit": m.limit_kind, "unit": m.unit} for n, m in METRICS.items()}
+
+
 def timing_summary(run: Run) -> dict[str, dict[str, float]]:
     """Per stage: median and max in ms over the run's steps."""
     stages: dict[str, list[float]] = {}
@@ -69,6 +77,7 @@ def summary(run: Run, scenario: str | None = None, *, steps: bool = True) -> dic
         "scenario": scenario or run.world.scenario_id,
         "source": run.world.source,
         "thresholds": run.config.thresholds.enabled(),
+        "metrics": metric_declarations(),
         "occlusion": bool(run.config.occlusion),
         "dt": run.world.dt,
         "steps": len(run.frames),
