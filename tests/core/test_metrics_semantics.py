@@ -216,3 +216,29 @@ def test_trajectory_batch_take_is_consistent(case):
     sub = evaluate(trajs.take(idx), preds, ego)
     np.testing.assert_array_equal(sub.values, full.values[idx])
     assert isinstance(trajs.take(idx), TrajectoryBatch)
+
+
+def test_a_metric_name_registers_once():
+    from occluscope.core.metrics.registry import intermediate, metric
+
+    with pytest.raises(ValueError, match="registered twice"):
+        metric("ttc", unit="s", worse="lower", no_conflict=math.inf, requires=())(lambda c: c)
+    with pytest.raises(ValueError, match="registered twice"):
+        intermediate("contact")(lambda c: c)
+    assert METRICS["ttc"].compute is not None and len(METRICS) == 8
+
+
+def test_declarations_drive_the_thresholds():
+    """Whether a limit is a maximum, and whether it is a probability, is what each metric
+    declares; the thresholds follow."""
+    from occluscope.core.assess import MAXIMA, MINIMA, PROBABILITIES, ThresholdError, Thresholds
+
+    assert set(MAXIMA) == {n for n, m in METRICS.items() if m.worse == "higher"}
+    assert set(MINIMA) == {n for n, m in METRICS.items() if m.worse == "lower"}
+    for name in PROBABILITIES:
+        assert METRICS[name].probability and METRICS[name].limit_range == (0.0, 1.0)
+        with pytest.raises(ThresholdError, match="cannot exceed 1"):
+            Thresholds.from_mapping({name: 1.5})
+    for m in METRICS.values():
+        lo, hi = m.limit_range
+        assert lo <= m.typical_limit <= hi and m.limit_kind in ("max", "min")
