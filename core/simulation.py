@@ -156,78 +156,6 @@ class SimulationError(RuntimeError):
     """The closed loop cannot start or continue (message names the cause)."""
 
 
-def obstacles_at(world: World, step: int) -> ObstacleSet:
-    """Ground-truth obstacles present at a scenario time step."""
-    ids, kind, static, st, ln, wd, fps = [], [], [], [], [], [], []
-    for o in world.obstacles:
-        s = o.state_at(step)
-        if s is None:
-            continue
-        ids.append(o.id)
-        kind.append(int(o.kind))
-        static.append(o.static)
-        st.append(s)
-        ln.append(o.length)
-        wd.append(o.width)
-        fps.append(o.footprint_at(step))
-    if not ids:
-        return ObstacleSet.empty()
-    st = np.array(st)
-    return ObstacleSet(
-        np.array(ids),
-        np.array(kind),
-        np.array(static),
-        st[:, 0],
-        st[:, 1],
-        st[:, 2],
-        st[:, 3],
-        np.array(ln),
-        np.array(wd),
-        tuple(fps),
-    )
-
-
-def obstacle_predictions(
-    world: World, ids: tuple[int, ...], step: int, t: np.ndarray
-) -> PhantomPredictions:
-    """The detected obstacles' future over the planning horizon, from the scenario's own
-    trajectories (the planner's prediction of what it sees); a small fixed uncertainty."""
-    if not ids:
-        return PhantomPredictions.empty(t)
-    T = t.shape[0]
-    k = np.arange(T)
-    rows = []
-    for oid in ids:
-        o = world.obstacle_by_id[oid]
-        idx = np.clip(step - o.t0 + k, 0, o.states.shape[0] - 1)
-        st = o.states[idx].copy()
-        gone = (step - o.t0 + k) >= o.states.shape[0]
-        if not o.static and o.states.shape[0] > 1:
-            st[gone, :2] = np.nan
-        rows.append(st)
-    st = np.array(rows)
-    P = len(ids)
-    cov = np.zeros((P, T, 2, 2))
-    cov[..., 0, 0] = cov[..., 1, 1] = 0.1**2
-    length = np.array([world.obstacle_by_id[i].length for i in ids])
-    width = np.array([world.obstacle_by_id[i].width for i in ids])
-    return PhantomPredictions(
-        t=t,
-        agent=np.array(ids),
-        spawn=np.full(P, -1),
-        kind=np.array([int(world.obstacle_by_id[i].kind) for i in ids]),
-        length=length,
-        width=width,
-        x=st[..., 0],
-        y=st[..., 1],
-        heading=st[..., 2],
-        v=st[..., 3],
-        cov=cov,
-        occ_length=np.repeat(length[:, None], T, 1),
-        occ_width=np.repeat(width[:, None], T, 1),
-    )
-
-
 def desired_speed(world: World, route: list[int], cfg: SimConfig) -> float:
     if cfg.desired_speed is not None:
         return cfg.desired_speed
@@ -321,12 +249,9 @@ class FrenetPlanner:
     def for_world(
         world: World, route: list[int] | tuple[int, ...], cfg: SimConfig
     ) -> FrenetPlanner:
-        """The planner of a run: the configured planner on the scenario's time step, at the
-        desired speed of the scenario."""
-        pcfg = cfg.planner
-        if abs(pcfg.dt - world.dt) > 1e-9:
-            pcfg = pl.replace_dt(pcfg, world.dt)
-        pcfg = replace(pcfg, desired_speed=desired_speed(world, list(route), cfg))
+        """The planner of a run: the configured planner at the desired speed of the
+        scenario."""
+        pcfg = replace(cfg.planner, desired_speed=desired_speed(world, list(route), cfg))
         return FrenetPlanner(pcfg, cfg.ego, cfg.thresholds, cfg.occlusion)
 
     def __call__(self, sit: Situation) -> Decision:
@@ -419,6 +344,15 @@ def collision(ground_truth: ObstacleSet, ego: EgoState, params: EgoParams) -> in
     return int(ground_truth.ids[np.flatnonzero(inter)[0]]) if np.any(inter) else None
 
 
+def perception_on_grid(cfg: SimConfig) -> OcclusionConfig:
+    """The perception configuration with the phantoms predicted on the planner's time
+    grid (its dt and horizon), so that the metrics compare like with like."""
+    ph, pc = cfg.perception.phantoms, cfg.planner
+    if abs(ph.dt - pc.dt) < 1e-12 and abs(ph.horizon - pc.horizon) < 1e-12:
+        return cfg.perception
+    return replace(cfg.perception, phantoms=replace(ph, dt=pc.dt, horizon=pc.horizon))
+
+
 def steps(
     world: World,
     cfg: SimConfig,
@@ -427,20 +361,22 @@ def steps(
     planner: StepPlanner | None = None,
 ) -> Iterator[Frame]:
     """The closed loop as a generator of frames: perceive, observe, plan, advance and
-    check for collisions, once per scenario time step. Its return value
+    check for collisions, once per planning cycle (`cfg.planner.dt`, 0.1 s by default, the
+    paper's cycle) whatever the scenario file's time step: the ground truth between the
+    file's steps is interpolated (`World.obstacles_at`), and the detected obstacles'
+    predictions are taken on the planner's grid (`World.predict`). Its return value
     (StopIteration.value) is (outcome, collision_step, collision_with, final ego state)."""
     p = world.problem
-    dt = world.dt
+    dt = cfg.planner.dt  # the planning cycle: the loop's step, whatever the file's dt
     planner = planner or FrenetPlanner.for_world(world, route, cfg)
-    observer = Observer(world.road, ref, cfg.perception)
+    observer = Observer(world.road, ref, perception_on_grid(cfg))
     goal_ids = set(world.problem.goal.lanelets)
     ego = EgoState(p.x, p.y, p.heading, p.v, 0.0, p.time)
-    step0 = int(round(p.time / dt))
     t_end = p.time + time_limit(world, cfg)
     ever_detected: set[int] = set()
     kappa = 0.0  # the ego's path curvature, carried from the trajectory it follows
     k = 0
-    gt = obstacles_at(world, step0)
+    gt = world.obstacles_at(p.time)
     while True:
         t_step = time.perf_counter()
         events: list[Event] = []
@@ -452,7 +388,7 @@ def steps(
                     events.append(Event.detected(world.obstacle_by_id[int(oid)].role, int(oid)))
         obs = observe(observer, ego, seen, cfg.occlusion)
         ids = tuple(int(i) for i in seen.detected.ids)
-        now = step0 + k
+        now = p.time + k * dt
         sit = Situation(
             step=k,
             ego=ego,
@@ -461,7 +397,7 @@ def steps(
             route=tuple(route),
             detected=seen.detected,
             observation=obs,
-            predict_obstacles=lambda t, ids=ids, now=now: obstacle_predictions(world, ids, now, t),
+            predict_obstacles=lambda t, ids=ids, now=now: world.predict(ids, now, t),
             config=cfg,
         )
         dec = planner(sit)
@@ -495,7 +431,7 @@ def steps(
             timings=timings,
         )
         nxt = advance(ego, dec.candidates, dec.chosen, dt)
-        gt_next = obstacles_at(world, now + 1)
+        gt_next = world.obstacles_at(p.time + (k + 1) * dt)
         hit = collision(gt_next, nxt, cfg.ego)
         if hit is not None:
             yield _with_events(frame, Event.collision(world.obstacle_by_id[hit].role, hit))

@@ -7,6 +7,7 @@ at k * dt).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -15,8 +16,8 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from .shapes import rectangles
-from .types import AgentType, _arr
+from .shapes import place, rectangle, rectangles, to_local, wrap_angle
+from .types import AgentType, ObstacleSet, PhantomPredictions, _arr
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,46 @@ class Obstacle:
             return self.footprints[k]
         return self._rectangles[k]
 
+    def pose_at(self, k: float) -> tuple[np.ndarray, BaseGeometry] | None:
+        """(5,) state and footprint at a fractional time step k (in the scenario's steps),
+        or None when absent. Between two steps the state is interpolated linearly (the
+        heading along the shorter turn) and the footprint moved rigidly with it; at a
+        whole step it is exactly that step's."""
+        lo = math.floor(k + 1e-9)
+        frac = k - lo
+        if frac < 1e-9:
+            st = self.state_at(lo)
+            return None if st is None else (st, self.footprint_at(lo))
+        a, b = self.state_at(lo), self.state_at(lo + 1)
+        if a is None or b is None:  # appears or leaves in between: present at the nearer step
+            near = lo if frac < 0.5 else lo + 1
+            st = self.state_at(near)
+            return None if st is None else (st, self.footprint_at(near))
+        st = a + frac * (b - a)
+        st[2] = a[2] + frac * float(wrap_angle(b[2] - a[2]))
+        if self.footprints is None:
+            fp = rectangle(st[0], st[1], st[2], self.length, self.width)
+        else:
+            fp = place(to_local(self.footprint_at(lo), a[0], a[1], a[2]), st[0], st[1], st[2])
+        return st, fp
+
+    def states_over(self, k: np.ndarray) -> np.ndarray:
+        """(T, 5) states at fractional time steps k (T,), interpolated as in `pose_at`;
+        a dynamic obstacle's rows after its last state are NaN in x, y (it has left),
+        before its first state it holds the first (the caller asks only while present)."""
+        n = self.states.shape[0]
+        rel = np.asarray(k, dtype=np.float64) - self.t0
+        lo = np.floor(rel + 1e-9)
+        frac = np.where(rel - lo < 1e-9, 0.0, rel - lo)
+        i0 = np.clip(lo, 0, n - 1).astype(np.int64)
+        i1 = np.minimum(i0 + 1, n - 1)
+        a, b = self.states[i0], self.states[i1]
+        st = a + frac[:, None] * (b - a)
+        st[:, 2] = a[:, 2] + frac * wrap_angle(b[:, 2] - a[:, 2])
+        if not self.static and n > 1:
+            st[rel > n - 1 + 1e-9, :2] = np.nan
+        return st
+
     @cached_property
     def _rectangles(self) -> np.ndarray:
         """(K,) footprint rectangles of all states, built once (a pure memo)."""
@@ -179,7 +220,8 @@ class PlanningProblem:
 
 @dataclass(frozen=True)
 class World:
-    """Everything a scenario file holds that the method needs."""
+    """Everything a scenario file holds that the method needs. dt: the file's time step
+    (s); time t corresponds to the fractional step t / dt."""
 
     scenario_id: str
     source: str
@@ -191,3 +233,59 @@ class World:
     @cached_property
     def obstacle_by_id(self) -> dict[int, Obstacle]:
         return {o.id: o for o in self.obstacles}
+
+    def obstacles_at(self, time: float) -> ObstacleSet:
+        """Ground-truth obstacles present at `time` (s), interpolated between the file's
+        time steps (exactly the file's states at its steps)."""
+        k = time / self.dt
+        rows = []
+        for o in self.obstacles:
+            pose = o.pose_at(k)
+            if pose is not None:
+                rows.append((o, *pose))
+        if not rows:
+            return ObstacleSet.empty()
+        st = np.array([r[1] for r in rows])
+        return ObstacleSet(
+            np.array([o.id for o, _, _ in rows]),
+            np.array([int(o.kind) for o, _, _ in rows]),
+            np.array([o.static for o, _, _ in rows]),
+            st[:, 0],
+            st[:, 1],
+            st[:, 2],
+            st[:, 3],
+            np.array([o.length for o, _, _ in rows]),
+            np.array([o.width for o, _, _ in rows]),
+            tuple(fp for _, _, fp in rows),
+        )
+
+    def predict(self, ids: tuple[int, ...], time: float, t: np.ndarray) -> PhantomPredictions:
+        """The obstacles' future over a planner's time grid t (s from `time`), from the
+        scenario's own trajectories (the planner's prediction of what it sees), with a
+        small fixed uncertainty (0.1 m standard deviation)."""
+        t = np.asarray(t, dtype=np.float64)
+        if not ids:
+            return PhantomPredictions.empty(t)
+        obs = [self.obstacle_by_id[i] for i in ids]
+        k = (time + t) / self.dt
+        st = np.array([o.states_over(k) for o in obs])
+        p, steps = len(ids), t.shape[0]
+        cov = np.zeros((p, steps, 2, 2))
+        cov[..., 0, 0] = cov[..., 1, 1] = 0.1**2
+        length = np.array([o.length for o in obs])
+        width = np.array([o.width for o in obs])
+        return PhantomPredictions(
+            t=t,
+            agent=np.array(ids),
+            spawn=np.full(p, -1),
+            kind=np.array([int(o.kind) for o in obs]),
+            length=length,
+            width=width,
+            x=st[..., 0],
+            y=st[..., 1],
+            heading=st[..., 2],
+            v=st[..., 3],
+            cov=cov,
+            occ_length=np.repeat(length[:, None], steps, 1),
+            occ_width=np.repeat(width[:, None], steps, 1),
+        )

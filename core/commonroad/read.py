@@ -301,12 +301,34 @@ def _initial_row(state: Any, tags: set[str]) -> list[float]:
 
 
 def _steps(path: Path, oid: int, rows: dict[int, list[float]]) -> tuple[int, np.ndarray]:
-    steps = sorted(rows)
-    t0 = steps[0]
-    if steps[-1] - t0 + 1 != len(steps):
-        gap = next(s for i, s in enumerate(steps) if s != t0 + i)
-        raise _fail(path, f"obstacle {oid}: trajectory time steps have a gap (before step {gap})")
-    return t0, np.array([rows[s] for s in steps], dtype=np.float64)
+    """(first step, (K, 5) states of every step from there to the last). Missing steps
+    inside the trajectory (recorded data has dropouts) are interpolated linearly, the
+    heading along the shorter turn, with a warning naming the obstacle and the gaps."""
+    steps = np.array(sorted(rows))
+    t0 = int(steps[0])
+    known = np.array([rows[s] for s in steps], dtype=np.float64)
+    if steps[-1] - t0 + 1 == len(steps):
+        return t0, known
+    full = np.arange(t0, int(steps[-1]) + 1)
+    st = np.empty((full.size, known.shape[1]))
+    for j in range(known.shape[1]):
+        col = known[:, j]
+        if j == 2:  # heading: interpolate the unwrapped angle (NaN stay NaN: filled later)
+            ok = np.isfinite(col)
+            col = col.copy()
+            col[ok] = np.unwrap(col[ok])
+        st[:, j] = np.interp(full, steps, col)
+    missing = np.setdiff1d(full, steps)
+    starts = missing[np.r_[True, np.diff(missing) > 1]]
+    ends = missing[np.r_[np.diff(missing) > 1, True]]
+    gaps = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in zip(starts, ends, strict=True))
+    warnings.warn(
+        f"{path}: obstacle {oid}: {missing.size} missing trajectory time steps ({gaps}) "
+        "interpolated",
+        ScenarioWarning,
+        stacklevel=4,
+    )
+    return t0, st
 
 
 def _obstacles(path: Path, scenario: Any, prep: _Prepared) -> tuple[Obstacle, ...]:

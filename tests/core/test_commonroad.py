@@ -907,3 +907,23 @@ def test_write_errors_leave_the_old_file(tmp_path: Path) -> None:
 
 def test_open_end_constant() -> None:
     assert OPEN_END_STEP > 10**6
+
+
+def test_trajectory_gaps_are_interpolated_with_a_warning(tmp_path: Path) -> None:
+    """Recorded data drops states now and then: the missing steps are filled in linearly
+    (heading along the shorter turn), and a warning names the obstacle and the gaps."""
+    states = [(1, 6.0, 3.1), (2, 7.0, -3.1), (5, 10.0, -3.1), (6, 11.0, -3.1), (9, 14.0, -3.1)]
+    traj = "".join(state_xml(k, x, 0.0, h) for k, x, h in states)
+    obst = (
+        f'<dynamicObstacle id="10"><type>car</type><shape>{rect()}</shape>'
+        f"{init_xml(5, 0.0, 3.1, 10.0)}<trajectory>{traj}</trajectory></dynamicObstacle>"
+    )
+    with pytest.warns(
+        ScenarioWarning, match=r"obstacle 10: 4 missing .* \(3-4, 7-8\) interpolated"
+    ):
+        w = load_world(put(tmp_path, scenario_xml(obst)))
+    o = w.obstacle_by_id[10]
+    assert o.t0 == 0 and o.states.shape[0] == 10
+    np.testing.assert_allclose(o.states[:, 0], 5.0 + np.arange(10))
+    # between -3.1 and 3.1 rad the short way round passes pi, not 0
+    assert np.all(np.abs(np.cos(o.states[:, 2]) + 1.0) < 2e-3)

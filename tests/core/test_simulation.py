@@ -22,8 +22,6 @@ from occluscope.core.simulation import (
     Situation,
     advance,
     collision,
-    obstacle_predictions,
-    obstacles_at,
     perceive,
     simulate,
 )
@@ -74,12 +72,17 @@ def test_obstacles_over_time():
     p = parked(8, 30.0)
     np.testing.assert_allclose(p.state_at(500)[:2], [30.0, 0.0])  # a static one stays
     world = street_world((o, p))
-    assert list(obstacles_at(world, 0).ids) == [8]
-    assert list(obstacles_at(world, 5).ids) == [7, 8]
+    assert list(world.obstacles_at(0.0).ids) == [8]
+    assert list(world.obstacles_at(0.5).ids) == [7, 8]
     # predictions on a planner grid: the scenario's own future, NaN once it has left
-    pred = obstacle_predictions(world, (7,), 10, np.arange(6) * DT)
+    pred = world.predict((7,), 1.0, np.arange(6) * DT)
     np.testing.assert_allclose(pred.x[0, :3], 20.0 + 5.0 * DT * np.arange(7, 10))
     assert np.isnan(pred.x[0, 3:]).all()
+    # between the file's steps the ground truth is interpolated; on a coarser grid too
+    mid = world.obstacles_at(0.55)
+    np.testing.assert_allclose(mid.x[list(mid.ids).index(7)], 20.0 + 5.0 * 0.25)
+    coarse = world.predict((7,), 0.3, np.array([0.0, 0.25, 0.5]))
+    np.testing.assert_allclose(coarse.x[0], 20.0 + 5.0 * np.array([0.0, 0.25, 0.5]))
 
 
 # ------------------------------------------------------------------------------ stages
@@ -91,7 +94,7 @@ def test_stages_perceive_advance_collide():
     _, ref = reference_path_for(world.road, np.array([p.x, p.y]), p.heading, p.goal)
     obs = Observer(world.road, ref)
     ego = EgoState(p.x, p.y, p.heading, p.v)
-    seen = perceive(obs, ego, obstacles_at(world, 0))
+    seen = perceive(obs, ego, world.obstacles_at(0.0))
     assert list(seen.detected.ids) == [8]  # the second car hides behind the first
     t = np.arange(3) * DT
     traj = TrajectoryBatch(
@@ -104,7 +107,7 @@ def test_stages_perceive_advance_collide():
     )
     nxt = advance(ego, traj, 0, DT)
     assert (nxt.x, nxt.v, nxt.time) == (5.8, 8.0, pytest.approx(DT))
-    gt = obstacles_at(world, 0)
+    gt = world.obstacles_at(0.0)
     assert collision(gt, nxt, EgoParams()) is None
     touching = EgoState(30.0 - 4.5, 0.0, 0.0, 1.0)  # bumpers touch: counts as a collision
     assert collision(gt, touching, EgoParams()) == 8
