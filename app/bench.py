@@ -160,7 +160,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         write_recording(run, rec)
         rec_s = time.perf_counter() - t0
         tick(f"{name} recording")
-        sim_time = len(run.frames) * world.dt
+        sim_time = run.duration
         stages.setdefault("recording per step", []).append(rec_s * 1e3 / max(len(run.frames), 1))
         loop.append(
             {

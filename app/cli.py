@@ -73,6 +73,10 @@ def parser() -> argparse.ArgumentParser:
         "occlusion limit NAME=VALUE; maxima: harm, risk, cp, btn; minima: ttc, wttc, "
         "ttce, dce (repeatable)"
     )
+    keep_help = (
+        "keep obstacles that overlap the ego at the start (by default they are left out: "
+        "usually the recorded vehicle the planning problem was made from)"
+    )
     r = sub.add_parser("run", help="run one closed-loop simulation and print a summary")
     r.add_argument("scenario", metavar="SCENARIO", help="bundled name or CommonRoad XML path")
     r.add_argument("--threshold", "-t", action="append", metavar="NAME=VALUE", help=thr_help)
@@ -82,6 +86,7 @@ def parser() -> argparse.ArgumentParser:
         help="turn the occlusion module off (baseline planner)",
     )
     r.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    r.add_argument("--keep-overlapping", action="store_true", help=keep_help)
     r.add_argument("--json", metavar="PATH", help="write the run summary as JSON")
     r.add_argument("--record", metavar="PATH.rrd", help="write a Rerun recording")
     r.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
@@ -97,6 +102,7 @@ def parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
     s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    s.add_argument("--keep-overlapping", action="store_true", help=keep_help)
     s.add_argument("--json", metavar="PATH")
     s.add_argument("--recordings", metavar="DIR", help="write a .rrd for every failed run")
     s.add_argument("--record-all", action="store_true", help="with --recordings: every run")

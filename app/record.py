@@ -64,6 +64,7 @@ def run_metadata(run: Run) -> dict[str, Any]:
         "thresholds": {k: float(v) for k, v in dict(enabled).items()},
         "occlusion": bool(run.config.occlusion),
         "dt": float(run.world.dt),
+        "cycle": run.cycle,
         "steps": len(run.frames),
         "outcome": run.outcome,
         "occluscope_version": version(),

@@ -23,10 +23,18 @@ def parse_thresholds(items: list[str] | None) -> Thresholds:
 
 
 def sim_config(
-    thresholds: Thresholds, occlusion: bool = True, max_time: float | None = None
+    thresholds: Thresholds,
+    occlusion: bool = True,
+    max_time: float | None = None,
+    keep_overlapping: bool = False,
 ) -> SimConfig:
     try:
-        return SimConfig(thresholds=thresholds, occlusion=occlusion, max_time=max_time)
+        return SimConfig(
+            thresholds=thresholds,
+            occlusion=occlusion,
+            max_time=max_time,
+            keep_overlapping=keep_overlapping,
+        )
     except ValueError as e:
         raise UserError(str(e)) from e
 
@@ -42,7 +50,7 @@ def format_run(run: Run, name: str) -> str:
             if run.collision
             else ""
         ),
-        f"steps        {len(run.frames)} ({len(run.frames) * run.world.dt:.1f} s)",
+        f"steps        {len(run.frames)} ({run.duration:.1f} s)",
         f"min velocity {run.min_velocity:.3f} m/s",
         f"time to goal {run.time_to_goal:.1f} s"
         if run.time_to_goal is not None
@@ -59,7 +67,7 @@ def format_run(run: Run, name: str) -> str:
 
 def cmd_run(args) -> int:
     thresholds = parse_thresholds(args.threshold)
-    cfg = sim_config(thresholds, not args.no_occlusion, args.max_time)
+    cfg = sim_config(thresholds, not args.no_occlusion, args.max_time, args.keep_overlapping)
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
     rec_path = None
     if args.record:

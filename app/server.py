@@ -878,7 +878,7 @@ class Inspector:
                 if self._closing:
                     return
                 run = self.runs.get(self.shown.get(self.scenario))
-                dt = run.world.dt if run is not None else 0.1
+                dt = run.cycle if run is not None else 0.1
                 delay = dt / max(self.speed, 1e-3)
             time.sleep(delay)
             with self._lock:
@@ -1071,7 +1071,7 @@ class Inspector:
         live = s["live"]
         if live is not None:
             done = (
-                live.frames[-1].time + live.world.dt - live.world.problem.time
+                live.frames[-1].time + live.config.planner.dt - live.world.problem.time
                 if live.frames
                 else 0.0
             )

@@ -8,6 +8,7 @@ are vectorised over arrays of points; d is positive to the left of the path.
 from __future__ import annotations
 
 import heapq
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,12 @@ import shapely
 from .shapes import wrap_angle
 from .types import _arr
 from .world import Goal, RoadMap
+
+START_TOLERANCE = 0.5  # m: how far off every lanelet a start may lie and still use it
+
+
+class RouteWarning(UserWarning):
+    """A route was found, but not the one asked for (e.g. the goal is unreachable)."""
 
 
 class RouteError(ValueError):
@@ -270,19 +277,29 @@ class ReferencePath:
 # Routing on the lanelet graph
 
 
-def start_lanelet(road: RoadMap, xy: np.ndarray, heading: float) -> int:
-    """The lanelet containing xy whose direction best matches heading."""
+def start_lanelets(road: RoadMap, xy: np.ndarray, heading: float) -> list[int]:
+    """Every lanelet that could hold the start: those containing xy (or, when none does,
+    those within START_TOLERANCE m of it) whose direction there differs from heading by
+    less than 90 degrees, best heading match first."""
     cands = road.lanelets_at(xy)
     if not cands:
+        pt = shapely.Point(float(xy[0]), float(xy[1]))
+        cands = [
+            lid for lid, ll in road.lanelets.items() if ll.polygon.distance(pt) <= START_TOLERANCE
+        ]
+    if not cands:
         raise RouteError(f"position ({xy[0]:.2f}, {xy[1]:.2f}) is not on any lanelet")
-    best, best_err = cands[0], np.inf
-    for lid in cands:
-        ll = road.lanelets[lid]
-        h = _lanelet_heading_at(ll.center, xy)
-        err = abs(float(wrap_angle(h - heading)))
-        if err < best_err:
-            best, best_err = lid, err
-    return best
+    err = {
+        lid: abs(float(wrap_angle(_lanelet_heading_at(road.lanelets[lid].center, xy) - heading)))
+        for lid in cands
+    }
+    ahead = sorted((lid for lid in cands if err[lid] < np.pi / 2), key=lambda i: err[i])
+    return ahead or [min(cands, key=lambda i: err[i])]
+
+
+def start_lanelet(road: RoadMap, xy: np.ndarray, heading: float) -> int:
+    """The lanelet containing xy whose direction best matches heading."""
+    return start_lanelets(road, xy, heading)[0]
 
 
 def _lanelet_heading_at(center: np.ndarray, xy: np.ndarray) -> float:
@@ -303,26 +320,33 @@ def goal_lanelets(road: RoadMap, goal: Goal) -> set[int]:
 
 
 def plan_route(
-    road: RoadMap, start: int, goals: set[int], lane_change_cost: float = 15.0
+    road: RoadMap,
+    start: int | list[int],
+    goals: set[int],
+    lane_change_cost: float = 15.0,
 ) -> list[int]:
-    """Cheapest lanelet sequence from start to any goal lanelet (Dijkstra).
-
-    Edges: successors (cost = length of the lanelet left behind) and changes to a
-    same-direction neighbour (a fixed cost). Without goal lanelets the route follows the
-    straightest successors for up to 300 m.
-    """
+    """Cheapest lanelet sequence from a start lanelet (or the cheapest of several: an
+    intersection entry split into left / straight / right lanelets) to any goal lanelet
+    (Dijkstra). Edges: successors (cost = length of the lanelet left behind) and changes
+    to a same-direction neighbour (a fixed cost). Without goal lanelets the route follows
+    the straightest successors for up to 300 m. RouteError if no start reaches a goal."""
+    starts = [start] if isinstance(start, int) else list(dict.fromkeys(start))
     if not goals:
-        return _straight_ahead(road, start, 300.0)
-    if start in goals:
-        return [start]
-    dist = {start: 0.0}
+        return _straight_ahead(road, starts[0], 300.0)
+    for s0 in starts:
+        if s0 in goals:
+            return [s0]
+    dist = dict.fromkeys(starts, 0.0)
     prev: dict[int, int] = {}
-    heap = [(0.0, start)]
+    # ties between starts go to the earlier one (the better heading match)
+    heap = [(0.0, i, s0) for i, s0 in enumerate(starts)]
+    heapq.heapify(heap)
+    origin = {s0: s0 for s0 in starts}
     while heap:
-        c, lid = heapq.heappop(heap)
+        c, order, lid = heapq.heappop(heap)
         if lid in goals:
             path = [lid]
-            while path[-1] != start:
+            while path[-1] != origin[lid]:
                 path.append(prev[path[-1]])
             return path[::-1]
         if c > dist.get(lid, np.inf):
@@ -339,8 +363,10 @@ def plan_route(
             if nc < dist.get(n, np.inf):
                 dist[n] = nc
                 prev[n] = lid
-                heapq.heappush(heap, (nc, n))
-    raise RouteError(f"the goal cannot be reached from lanelet {start} over the lanelet graph")
+                origin[n] = origin[lid]
+                heapq.heappush(heap, (nc, order, n))
+    what = f"lanelet {starts[0]}" if len(starts) == 1 else f"lanelets {starts}"
+    raise RouteError(f"the goal cannot be reached from {what} over the lanelet graph")
 
 
 def _straight_ahead(road: RoadMap, start: int, length: float) -> list[int]:
@@ -417,13 +443,21 @@ def reference_path_for(
 ) -> tuple[list[int], ReferencePath]:
     """Route and reference path from a start pose to the goal.
 
-    The path starts `back` m behind the start (along the start lanelet's predecessors, or
-    straight back) so that the start lies well inside the projection domain.
+    Every lanelet that holds the start is tried, and every goal lanelet (by id or by
+    the goal area); when no route reaches the goal, the route goes straight ahead (with a
+    RouteWarning) and the run can only end at its time limit. The path starts `back` m
+    behind the start (along the start lanelet's predecessors, or straight back) so that
+    the start lies well inside the projection domain.
     """
-    start = start_lanelet(road, np.asarray(start_xy, float), start_heading)
-    route = plan_route(road, start, goal_lanelets(road, goal))
+    starts = start_lanelets(road, np.asarray(start_xy, float), start_heading)
+    goals = goal_lanelets(road, goal)
+    try:
+        route = plan_route(road, starts, goals)
+    except RouteError as e:
+        warnings.warn(f"{e}; driving straight ahead instead", RouteWarning, stacklevel=2)
+        route = plan_route(road, starts[0], set())
     xy = route_polyline(road, route)
-    ll = road.lanelets[start]
+    ll = road.lanelets[route[0]]
     preds = [p for p in ll.predecessors if p in road.lanelets]
     if preds:
         pc = road.lanelets[preds[0]]

@@ -16,6 +16,7 @@ Nothing here knows about drawing.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
@@ -44,6 +45,9 @@ class SimConfig:
     occlusion module off entirely (the baseline planner, no phantoms or metrics);
     max_time: s, overrides the goal's time window end; desired_speed: m/s, None = from
     the scenario (goal velocity, speed limit or the initial speed, at least 8 m/s).
+    keep_overlapping: keep obstacles whose footprint overlaps the ego's at the start
+    (by default they are left out: in files made from recorded traffic, the vehicle the
+    planning problem was made from often is still an obstacle, at the ego's own pose).
     """
 
     ego: EgoParams = field(default_factory=EgoParams)
@@ -54,6 +58,7 @@ class SimConfig:
     max_time: float | None = None
     desired_speed: float | None = None
     default_time_limit: float = 30.0
+    keep_overlapping: bool = False
 
     def __post_init__(self) -> None:
         if self.max_time is not None and not (np.isfinite(self.max_time) and self.max_time > 0):
@@ -121,7 +126,8 @@ class Frame:
 
 @dataclass(frozen=True)
 class Run:
-    """A finished (or stopped) closed-loop run."""
+    """A finished (or stopped) closed-loop run. world: the world as simulated (without
+    the dropped obstacles, which overlapped the ego at the start)."""
 
     world: World
     config: SimConfig
@@ -132,6 +138,7 @@ class Run:
     collision_step: int | None = None
     collision_with: int | None = None
     final_ego: EgoState | None = None
+    dropped_obstacles: tuple[int, ...] = ()
 
     @property
     def goal_reached(self) -> bool:
@@ -140,6 +147,16 @@ class Run:
     @property
     def collision(self) -> bool:
         return self.outcome == "collision"
+
+    @property
+    def cycle(self) -> float:
+        """The loop's step in s: the planning cycle (not the scenario file's dt)."""
+        return float(self.config.planner.dt)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time in s."""
+        return len(self.frames) * self.cycle
 
     @property
     def min_velocity(self) -> float:
@@ -154,6 +171,10 @@ class Run:
 
 class SimulationError(RuntimeError):
     """The closed loop cannot start or continue (message names the cause)."""
+
+
+class SimulationWarning(UserWarning):
+    """The closed loop runs, but something in the scenario was left out or replaced."""
 
 
 def desired_speed(world: World, route: list[int], cfg: SimConfig) -> float:
@@ -192,6 +213,38 @@ def time_limit(world: World, cfg: SimConfig) -> float:
     if g.time is not None and np.isfinite(g.time[1]):
         return float(g.time[1] - world.problem.time)
     return cfg.default_time_limit
+
+
+def overlapping_start(world: World, ego: EgoParams) -> tuple[int, ...]:
+    """Ids of the obstacles whose footprint overlaps the ego's at the planning problem's
+    start: usually the recorded vehicle the problem was made from."""
+    p = world.problem
+    gt = world.obstacles_at(p.time)
+    if not gt.n:
+        return ()
+    fp = rectangle(p.x, p.y, p.heading, ego.length, ego.width)
+    hit = shapely.intersects(np.array(gt.footprints, dtype=object), fp)
+    return tuple(int(i) for i in gt.ids[hit])
+
+
+def start_world(world: World, cfg: SimConfig) -> tuple[World, tuple[int, ...]]:
+    """The world a run simulates and the obstacles left out of it: those overlapping the
+    ego at the start, unless cfg.keep_overlapping (one warning names them)."""
+    if cfg.keep_overlapping:
+        return world, ()
+    drop = overlapping_start(world, cfg.ego)
+    if not drop:
+        return world, ()
+    warnings.warn(
+        f"{world.scenario_id}: obstacle{'s' if len(drop) > 1 else ''} "
+        f"{', '.join(map(str, drop))} overlap{'' if len(drop) > 1 else 's'} the ego at the start "
+        "(the recorded vehicle of the planning problem?) and "
+        f"{'are' if len(drop) > 1 else 'is'} left out; --keep-overlapping keeps them",
+        SimulationWarning,
+        stacklevel=3,
+    )
+    kept = tuple(o for o in world.obstacles if o.id not in drop)
+    return replace(world, obstacles=kept), drop
 
 
 def prepare(world: World, cfg: SimConfig) -> tuple[list[int], ReferencePath]:
@@ -274,6 +327,7 @@ def simulate(
     `should_stop` is polled each step (a stopped run ends with outcome time_limit);
     `planner` replaces occluscope's own planner (see `StepPlanner`)."""
     cfg = cfg or SimConfig()
+    world, dropped = start_world(world, cfg)
     route, ref = prepare(world, cfg)
     frames: list[Frame] = []
     it = steps(world, cfg, route, ref, planner)
@@ -288,7 +342,9 @@ def simulate(
                 break
     except StopIteration as stop:
         outcome, coll_step, coll_with, final = stop.value
-    return Run(world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with, final)
+    return Run(
+        world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with, final, dropped
+    )
 
 
 # ------------------------------------------------------------------------------ stages

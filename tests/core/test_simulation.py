@@ -19,6 +19,7 @@ from occluscope.core.shapes import rectangle
 from occluscope.core.simulation import (
     FrenetPlanner,
     SimConfig,
+    SimulationWarning,
     Situation,
     advance,
     collision,
@@ -239,3 +240,77 @@ def test_batched_take_and_concat(n: int, p: int, data):
     assert part.footprints == tuple(fp for fp, m in zip(obs.footprints, mask, strict=True) if m)
     with pytest.raises(ValueError, match="at least one part"):
         TrajectoryBatch.concat([])
+
+
+# ------------------------------------------------------------------ the scenario edge
+
+
+@pytest.mark.parametrize("file_dt", [0.02, 0.04, 0.2, 0.25, 0.5])
+def test_any_file_time_step_runs_at_the_planning_cycle(file_dt: float):
+    """Files at another dt run: the loop plans every 0.1 s, and the ground truth between
+    the file's steps is interpolated (a car ahead moving at 5 m/s stays a car at 5 m/s)."""
+    steps = int(round(12.0 / file_dt))
+    x = 25.0 + 5.0 * file_dt * np.arange(steps)
+    zero = np.zeros(steps)
+    car = Obstacle(
+        21,
+        AgentType.CAR,
+        "car",
+        False,
+        4.5,
+        1.8,
+        0,
+        np.column_stack([x, zero, zero, np.full(steps, 5.0), zero]),
+    )
+    world = dataclasses.replace(street_world((car,)), dt=file_dt)
+    run = simulate(world, SimConfig(max_time=4.0))
+    assert run.cycle == 0.1 and not run.collision and len(run.frames) > 30
+    gt = run.frames[17].obstacles
+    np.testing.assert_allclose(gt.x[0], 25.0 + 5.0 * 1.7, atol=1e-9)
+    # the known car's predicted motion on the planner's grid matches its real one
+    assert run.frames[17].candidates.t[1] == pytest.approx(0.1)
+
+
+def test_obstacle_at_the_ego_start_is_left_out_and_named():
+    """In files made from recorded traffic the vehicle of the planning problem is often
+    still an obstacle at the ego's own pose: it is dropped with a warning, or kept."""
+    ghost = driving(31, 5.0, 8.0, steps=200)  # exactly where the ego starts
+    world = street_world((ghost,))
+    with pytest.warns(SimulationWarning, match="obstacle 31 overlaps the ego at the start"):
+        run = simulate(world, SimConfig(max_time=2.0))
+    assert run.dropped_obstacles == (31,) and 31 not in run.world.obstacle_by_id
+    assert not run.collision
+    kept = simulate(world, SimConfig(max_time=2.0, keep_overlapping=True))
+    assert kept.dropped_obstacles == () and kept.collision and kept.collision_step == 1
+
+
+def test_every_start_lanelet_is_tried():
+    """An intersection entry split into a straight and a left-turn lanelet: the ego starts
+    inside both; the goal lies on the left turn's successor only."""
+    from occluscope.core.roads import arc, connect
+    from occluscope.core.route import reference_path_for, start_lanelets
+
+    lanes = {
+        1: make_lanelet(1, straight((0.0, 0.0), 0.0, 30.0), 3.5),
+        2: make_lanelet(2, straight((30.0, 0.0), 0.0, 30.0), 3.5),
+        3: make_lanelet(3, arc((30.0, 0.0), 0.0, 12.0, np.pi / 2), 3.5),
+        4: make_lanelet(4, straight((42.0, 12.0), np.pi / 2, 30.0), 3.5),
+        5: make_lanelet(5, straight((25.0, 0.0), 0.0, 10.0), 3.5),  # the split entry...
+        6: make_lanelet(6, straight((25.0, 0.0), 0.0, 10.0), 3.5),  # ...one per direction
+    }
+    connect(lanes, [(1, 2), (5, 2), (6, 3), (3, 4)])
+    road = road_map(lanes)
+    goal = Goal(area=rectangle(42.0, 30.0, np.pi / 2, 6.0, 3.5))
+    starts = start_lanelets(road, np.array([27.0, 0.0]), 0.0)
+    assert set(starts) == {1, 5, 6}
+    route, _ = reference_path_for(road, np.array([27.0, 0.0]), 0.0, goal)
+    assert route[-2:] == [3, 4] and route[0] == 6
+    # unreachable goal: straight ahead with a warning, not an error
+    from occluscope.core.route import RouteWarning
+
+    nowhere = Goal(area=rectangle(-50.0, 50.0, 0.0, 5.0, 5.0))
+    far = make_lanelet(9, straight((-60.0, 50.0), 0.0, 20.0), 3.5)
+    road2 = road_map({**lanes, 9: far})
+    with pytest.warns(RouteWarning, match="cannot be reached"):
+        route, _ = reference_path_for(road2, np.array([27.0, 0.0]), 0.0, nowhere)
+    assert route[0] in (1, 5, 6)
