@@ -47,6 +47,7 @@ def format_run(run: Run, name: str) -> str:
         f"outcome      {run.outcome}"
         + (
             f" at step {run.collision_step} with obstacle {run.collision_with}"
+            f" ({run.collision_kind})"
             if run.collision
             else ""
         ),

@@ -19,6 +19,8 @@ from .types import _arr
 from .world import Goal, RoadMap
 
 START_TOLERANCE = 0.5  # m: how far off every lanelet a start may lie and still use it
+GOAL_MIN_OVERLAP = 0.05  # m^2: a goal area must cover more of a lanelet to make it a goal
+GOAL_SHARE = 0.2  # ... and at least this share of the largest overlap of any lanelet
 
 
 class RouteWarning(UserWarning):
@@ -310,13 +312,22 @@ def _lanelet_heading_at(center: np.ndarray, xy: np.ndarray) -> float:
 
 
 def goal_lanelets(road: RoadMap, goal: Goal) -> set[int]:
-    """Lanelets that satisfy the goal's position part (empty when the goal is time-only)."""
+    """Lanelets that satisfy the goal's position part (empty when the goal is time-only):
+    the goal's own lanelets when it names them, else those that hold a fair share of the
+    goal area (at least GOAL_SHARE of the largest overlap of any lanelet): a lanelet that
+    only shares a boundary or a sliver with the area is not where the goal is."""
     ids = {lid for lid in goal.lanelets if lid in road.lanelets}
-    if goal.area is not None and not goal.area.is_empty:
-        for lid, ll in road.lanelets.items():
-            if ll.polygon.intersects(goal.area):
-                ids.add(lid)
-    return ids
+    if ids or goal.area is None or goal.area.is_empty:
+        return ids
+    overlap = {
+        lid: ll.polygon.intersection(goal.area).area
+        for lid, ll in road.lanelets.items()
+        if ll.polygon.intersects(goal.area)
+    }
+    if not overlap:
+        return ids
+    need = max(GOAL_MIN_OVERLAP, GOAL_SHARE * max(overlap.values()))
+    return {lid for lid, a in overlap.items() if a >= need}
 
 
 def plan_route(
@@ -466,3 +477,41 @@ def reference_path_for(
         h = _start_heading(xy)
         xy = np.vstack([xy[0] - back * np.array([np.cos(h), np.sin(h)]), xy])
     return route, ReferencePath.from_polyline(xy, spacing=spacing, smoothing=smoothing)
+
+
+@dataclass(frozen=True)
+class LaneOffsets:
+    """Where the neighbouring lanes of a route lie across the reference path: points of
+    the centre lines of the route lanelets' same-direction neighbours, as Frenet s, d (m)
+    with the neighbour lanelet's id. The planner samples these offsets too, so that it can
+    change lanes or pass a blocked lane, not only drift within its own."""
+
+    s: np.ndarray
+    d: np.ndarray
+    lanelet: np.ndarray
+
+    @staticmethod
+    def of(road: RoadMap, route: list[int] | tuple[int, ...], ref: ReferencePath) -> LaneOffsets:
+        own = set(route)
+        ids = []
+        for lid in route:
+            ll = road.lanelets[lid]
+            for n in (ll.left_neighbor, ll.right_neighbor):
+                if n is not None and n in road.lanelets and n not in own and n not in ids:
+                    ids.append(n)
+        if not ids:
+            return LaneOffsets(np.zeros(0), np.zeros(0), np.zeros(0, np.int64))
+        pts = [road.lanelets[i].center for i in ids]
+        owner = np.concatenate([np.full(len(p), i) for p, i in zip(pts, ids, strict=True)])
+        s, d, inside = ref.to_frenet(np.vstack(pts))
+        return LaneOffsets(s[inside], d[inside], owner[inside])
+
+    def around(self, s0: float, ahead: float, beyond: float) -> np.ndarray:
+        """Lateral offsets (m) of the neighbouring lanes over [s0, s0 + ahead] that lie
+        more than `beyond` m off the path (nearer ones the configured grid covers), one
+        per lanelet (its median), rounded to 5 cm."""
+        sel = (self.s >= s0) & (self.s <= s0 + ahead) & (np.abs(self.d) > beyond)
+        if not np.any(sel):
+            return np.zeros(0)
+        out = [np.median(self.d[sel & (self.lanelet == i)]) for i in np.unique(self.lanelet[sel])]
+        return np.unique(np.round(np.asarray(out) / 0.05) * 0.05)

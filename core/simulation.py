@@ -25,11 +25,13 @@ import shapely
 
 from . import planner as pl
 from .assess import Thresholds, Verdict
+from .conflict import ConflictZones, collision_kind
 from .events import Event
+from .goal import GoalTarget, goal_reached
 from .metrics import MetricTable
 from .observe import Observation, Observer, OcclusionConfig
 from .planner import Decision, Reasons
-from .route import ReferencePath, reference_path_for
+from .route import LaneOffsets, ReferencePath, reference_path_for
 from .sensor import BoundaryView, Shadows, Visibility
 from .shapes import rectangle
 from .spawn import SpawnPoints
@@ -79,7 +81,9 @@ class Frame:
     (valid is all True when no limits apply); infeasible_reason[i]: the failed checks;
     cost: (N,); metrics/verdict: None when the occlusion module is off; chosen: index
     into candidates; fallback: no candidate passed, braking was chosen; events: what
-    happened at this step (core.events); timings: ms per stage.
+    happened at this step (core.events); timings: ms per stage; fallback_kind /
+    fallback_reason: which fallback the planner took and why; zones: the conflict zones
+    it kept out of (where it must not come to rest), None if it used none.
     """
 
     step: int
@@ -105,6 +109,9 @@ class Frame:
     emergency: bool
     events: tuple[Event, ...]
     timings: dict[str, float]
+    fallback_kind: str | None = None
+    fallback_reason: str = ""
+    zones: ConflictZones | None = None
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -139,6 +146,7 @@ class Run:
     collision_with: int | None = None
     final_ego: EgoState | None = None
     dropped_obstacles: tuple[int, ...] = ()
+    collision_kind: str | None = None
 
     @property
     def goal_reached(self) -> bool:
@@ -169,6 +177,9 @@ class Run:
         return float(self.final_ego.time - self.world.problem.time)
 
 
+MIN_DESIRED_SPEED = 0.5  # m/s: the lowest cruise speed the goal makes the planner aim for
+
+
 class SimulationError(RuntimeError):
     """The closed loop cannot start or continue (message names the cause)."""
 
@@ -178,32 +189,17 @@ class SimulationWarning(UserWarning):
 
 
 def desired_speed(world: World, route: list[int], cfg: SimConfig) -> float:
+    """The cruise speed: as configured, else the lowest speed limit on the route, else the
+    initial speed (at least 10 m/s); never above the ego's top speed. (The goal's velocity
+    interval is aimed for near the goal: see `GoalTarget.speed`.)"""
     if cfg.desired_speed is not None:
         return cfg.desired_speed
-    g = world.problem.goal
-    if g.velocity is not None and np.isfinite(g.velocity[1]) and g.velocity[1] > 0:
-        return float(min(g.velocity[1], cfg.ego.max_speed))
     limits = [
         world.road.lanelets[i].speed_limit for i in route if world.road.lanelets[i].speed_limit
     ]
     if limits:
         return float(min(min(limits), cfg.ego.max_speed))
     return float(min(max(world.problem.v, 10.0), cfg.ego.max_speed))
-
-
-def _goal_reached(world: World, ego: EgoState, lanelet_ids: set[int]) -> bool:
-    g = world.problem.goal
-    if g.time is not None and ego.time < g.time[0] - 1e-9:
-        return False
-    if g.area is not None and not g.area.is_empty:
-        return bool(g.area.contains(shapely.Point(ego.x, ego.y)))
-    if lanelet_ids:
-        return any(
-            world.road.lanelets[i].polygon.contains(shapely.Point(ego.x, ego.y))
-            for i in lanelet_ids
-        )
-    # Time-only goal: reached once its window opens.
-    return g.time is not None
 
 
 def time_limit(world: World, cfg: SimConfig) -> float:
@@ -297,23 +293,40 @@ class FrenetPlanner:
     ego: EgoParams
     thresholds: Thresholds
     occlusion: bool = True
+    goal: GoalTarget | None = None
+    lanes: LaneOffsets | None = None
 
     @staticmethod
     def for_world(
-        world: World, route: list[int] | tuple[int, ...], cfg: SimConfig
+        world: World, route: list[int] | tuple[int, ...], cfg: SimConfig, ref: ReferencePath
     ) -> FrenetPlanner:
-        """The planner of a run: the configured planner at the desired speed of the
-        scenario."""
+        """The planner of a run: the configured planner cruising at the scenario's desired
+        speed, aiming for its goal, offered the neighbouring lanes of its route."""
         pcfg = replace(cfg.planner, desired_speed=desired_speed(world, list(route), cfg))
-        return FrenetPlanner(pcfg, cfg.ego, cfg.thresholds, cfg.occlusion)
+        goal = GoalTarget.of(world.problem.goal, ref)
+        lanes = LaneOffsets.of(world.road, route, ref)
+        return FrenetPlanner(pcfg, cfg.ego, cfg.thresholds, cfg.occlusion, goal, lanes)
 
     def __call__(self, sit: Situation) -> Decision:
         fs = pl.frenet_state(sit.reference, sit.ego, sit.kappa)
+        cfg = self.config
+        if self.goal is not None:
+            v = self.goal.speed(fs.s, sit.ego.time, sit.ego.v, cfg.desired_speed)
+            if abs(v - cfg.desired_speed) > 1e-9:
+                cfg = cfg.with_speed(max(v, MIN_DESIRED_SPEED))
+        lateral = None
+        if self.lanes is not None and self.lanes.s.size:
+            extra = self.lanes.around(fs.s, cfg.lane_lookahead, float(np.abs(cfg.d_samples).max()))
+            if extra.size:
+                lateral = np.unique(np.concatenate([cfg.d_samples, extra]))
         check = None
         if self.occlusion:
             check = pl.OcclusionCheck(sit.phantoms, self.thresholds, self.ego)
-        obstacles = sit.predict_obstacles(self.config.t)
-        return pl.plan(sit.reference, fs, self.ego, self.config, obstacles, check).decision()
+        obstacles = sit.predict_obstacles(cfg.t)
+        t_rest = np.arange(0.0, cfg.rest_horizon + 1e-9, cfg.rest_step)
+        zones = ConflictZones.of(sit.predict_obstacles(t_rest), sit.phantoms)
+        p = pl.plan(sit.reference, fs, self.ego, cfg, obstacles, check, zones, lateral)
+        return p.decision()
 
 
 def simulate(
@@ -331,7 +344,7 @@ def simulate(
     route, ref = prepare(world, cfg)
     frames: list[Frame] = []
     it = steps(world, cfg, route, ref, planner)
-    outcome, coll_step, coll_with, final = "time_limit", None, None, None
+    outcome, coll_step, coll_with, final, kind = "time_limit", None, None, None, None
     try:
         while True:
             fr = next(it)
@@ -341,9 +354,19 @@ def simulate(
             if should_stop is not None and should_stop():
                 break
     except StopIteration as stop:
-        outcome, coll_step, coll_with, final = stop.value
+        outcome, coll_step, coll_with, final, kind = stop.value
     return Run(
-        world, cfg, tuple(route), ref, tuple(frames), outcome, coll_step, coll_with, final, dropped
+        world,
+        cfg,
+        tuple(route),
+        ref,
+        tuple(frames),
+        outcome,
+        coll_step,
+        coll_with,
+        final,
+        dropped,
+        kind,
     )
 
 
@@ -421,10 +444,11 @@ def steps(
     paper's cycle) whatever the scenario file's time step: the ground truth between the
     file's steps is interpolated (`World.obstacles_at`), and the detected obstacles'
     predictions are taken on the planner's grid (`World.predict`). Its return value
-    (StopIteration.value) is (outcome, collision_step, collision_with, final ego state)."""
+    (StopIteration.value) is (outcome, collision_step, collision_with, final ego state,
+    collision kind)."""
     p = world.problem
     dt = cfg.planner.dt  # the planning cycle: the loop's step, whatever the file's dt
-    planner = planner or FrenetPlanner.for_world(world, route, cfg)
+    planner = planner or FrenetPlanner.for_world(world, route, cfg, ref)
     observer = Observer(world.road, ref, perception_on_grid(cfg))
     goal_ids = set(world.problem.goal.lanelets)
     ego = EgoState(p.x, p.y, p.heading, p.v, 0.0, p.time)
@@ -485,19 +509,35 @@ def steps(
             emergency=dec.emergency,
             events=tuple(events),
             timings=timings,
+            fallback_kind=dec.fallback_kind,
+            fallback_reason=dec.fallback_reason,
+            zones=dec.zones,
         )
         nxt = advance(ego, dec.candidates, dec.chosen, dt)
         gt_next = world.obstacles_at(p.time + (k + 1) * dt)
         hit = collision(gt_next, nxt, cfg.ego)
         if hit is not None:
+            j = int(np.flatnonzero(gt_next.ids == hit)[0])
+            zones = dec.zones
+            if zones is None:  # a planner without zones: those of what the ego saw
+                t_rest = np.arange(0.0, cfg.planner.rest_horizon + 1e-9, cfg.planner.rest_step)
+                zones = ConflictZones.of(world.predict(ids, now, t_rest), obs.predictions)
+            kind = collision_kind(
+                nxt,
+                cfg.ego,
+                np.array([gt_next.x[j], gt_next.y[j]]),
+                float(gt_next.heading[j]),
+                float(gt_next.v[j]),
+                zones,
+            )
             yield _with_events(frame, Event.collision(world.obstacle_by_id[hit].role, hit))
-            return "collision", k + 1, hit, nxt
-        if _goal_reached(world, nxt, goal_ids):
+            return "collision", k + 1, hit, nxt, kind
+        if goal_reached(world.problem.goal, world.road, nxt, goal_ids):
             yield _with_events(frame, Event.goal_reached())
-            return "goal_reached", None, None, nxt
+            return "goal_reached", None, None, nxt, None
         if nxt.time > t_end + 1e-9:
             yield _with_events(frame, Event.time_limit())
-            return "time_limit", None, None, nxt
+            return "time_limit", None, None, nxt, None
         yield frame
         ego = nxt
         gt = gt_next

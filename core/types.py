@@ -102,7 +102,7 @@ class EgoParams:
     max_curvature: float = 0.3
     max_curvature_rate: float = 0.4
     max_yaw_rate: float = 1.2
-    max_speed: float = 20.0
+    max_speed: float = 50.8
     max_lat_accel: float = 5.0
 
     def __post_init__(self) -> None:

@@ -23,6 +23,11 @@ class PlannerConfig:
     End velocities: n_v values k * desired_speed / (n_v - 2), k = 0..n_v-1: 0 (stop)
     up to one step above desired_speed, which is hit exactly (or `end_velocities`, m/s,
     must contain 0).
+    n_fast: how many end velocities are added above that grid when the ego is faster than
+    its top (see `velocities_from`).
+    rest_horizon, rest_step (s): how far ahead, and how finely, the detected obstacles'
+    paths are looked at to find where the ego must not come to rest (conflict zones).
+    lane_lookahead (m): how far ahead neighbouring lanes are offered as lateral offsets.
     low_speed (m/s): candidates slower than this somewhere plan d as a function of s.
     min_lateral_run (m): a low-speed candidate covering less keeps its lateral offset.
     speed_tolerance (m/s): how far below 0 the speed may dip and still count as feasible.
@@ -41,6 +46,10 @@ class PlannerConfig:
     end_times: tuple[float, ...] | None = None
     lateral_offsets: tuple[float, ...] | None = None
     end_velocities: tuple[float, ...] | None = None
+    n_fast: int = 6
+    rest_horizon: float = 6.0
+    rest_step: float = 0.2
+    lane_lookahead: float = 40.0
     low_speed: float = 2.0
     min_lateral_run: float = 0.01
     speed_tolerance: float = 0.05
@@ -63,7 +72,16 @@ class PlannerConfig:
             if not (isinstance(v, int | float | np.number) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"planner: {name} must be a non-negative number, got {v!r}")
 
-        for name in ("dt", "horizon", "desired_speed", "t_end_min", "obstacle_scale"):
+        for name in (
+            "dt",
+            "horizon",
+            "desired_speed",
+            "t_end_min",
+            "obstacle_scale",
+            "rest_horizon",
+            "rest_step",
+            "lane_lookahead",
+        ):
             positive(name)
         for name in ("d_max", "low_speed", "min_lateral_run", "speed_tolerance"):
             non_negative(name)
@@ -81,7 +99,7 @@ class PlannerConfig:
             raise ValueError(
                 f"planner: horizon ({self.horizon} s) must be a whole multiple of dt ({self.dt} s)"
             )
-        for name, low in (("n_t", 1), ("n_d", 1), ("n_v", 3)):
+        for name, low in (("n_t", 1), ("n_d", 1), ("n_v", 3), ("n_fast", 0)):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:
                 raise ValueError(f"planner: {name} must be an integer >= {low}, got {v!r}")
@@ -141,6 +159,18 @@ class PlannerConfig:
         if self.end_velocities is not None:
             return np.array(self.end_velocities)
         return np.arange(self.n_v) * (self.desired_speed / (self.n_v - 2))
+
+    def velocities_from(self, v_now: float) -> np.ndarray:
+        """End velocities to sample from the current speed v_now (m/s): `v_samples`, and,
+        when the ego is faster than their top, up to `n_fast` more evenly up to one grid
+        step above v_now (so that a fast ego can keep its speed, not only brake)."""
+        base = self.v_samples
+        top = float(base.max())
+        if self.end_velocities is not None or not v_now > top:
+            return base
+        step = float(np.min(np.diff(np.unique(base)))) if base.size > 1 else 1.0
+        k = min(int(np.ceil((v_now - top) / step)) + 1, self.n_fast)
+        return np.concatenate([base, np.linspace(top, v_now + step, k + 1)[1:]])
 
     @property
     def n_samples(self) -> int:

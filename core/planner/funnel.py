@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..assess import Thresholds, Verdict, judge
+from ..conflict import REST_SPEED, ConflictZones
 from ..metrics import MetricTable, evaluate, metric_names
 from ..route import ReferencePath
 from ..types import EgoParams, EgoState, PhantomPredictions, TrajectoryBatch
@@ -39,9 +40,10 @@ class Choice:
     """Outcome of the funnel.
 
     index: chosen candidate, or -1 when an emergency stop is needed (emergency=True);
-    fallback: no candidate passed every stage (braking candidate or emergency stop);
-    rank: (N,) position of each candidate in the cost order among the feasible ones
-    (0 = cheapest), -1 for infeasible ones; reason: one line for the log and the UI.
+    fallback: no candidate passed every stage; kind: which fallback was taken (None,
+    "braking", "latest_contact", "emergency_stop"); rank: (N,) position of each candidate
+    in the cost order among the feasible ones (0 = cheapest), -1 for infeasible ones;
+    reason: one line for the log and the UI.
     """
 
     index: int
@@ -49,6 +51,7 @@ class Choice:
     rank: np.ndarray = field(repr=False)
     reason: str
     emergency: bool = False
+    kind: str | None = None
 
     @property
     def order(self) -> np.ndarray:
@@ -103,9 +106,26 @@ def choose(
             i = int(brake[0])
             how = "cheapest"
         why = "no feasible candidate" if order.size == 0 else f"no {stage} candidate"
-        return Choice(i, True, rank, f"{why}: braking fallback ({how}, rank {rank[i]})")
+        return Choice(
+            i, True, rank, f"{why}: braking fallback ({how}, rank {rank[i]})", kind="braking"
+        )
     why = "no feasible candidate" if order.size == 0 else "no feasible collision-free candidate"
-    return Choice(-1, True, rank, f"{why}: emergency stop", emergency=True)
+    return Choice(-1, True, rank, f"{why}: emergency stop", emergency=True, kind="emergency_stop")
+
+
+def latest_contact(
+    feasible: np.ndarray, ttc: np.ndarray, mean_speed: np.ndarray, cost: np.ndarray
+) -> int:
+    """When every candidate would touch a detected obstacle: the feasible one whose first
+    contact comes latest (ties: the slower over the horizon, then the cheaper), -1 if none
+    is feasible. Against traffic from behind that is the one that keeps ahead of it, not
+    a stop in its path."""
+    idx = np.flatnonzero(feasible)
+    if idx.size == 0:
+        return -1
+    t = np.where(np.isnan(ttc[idx]), -np.inf, ttc[idx])
+    c = np.where(np.isfinite(cost[idx]), cost[idx], np.inf)
+    return int(idx[np.lexsort((c, np.round(mean_speed[idx], 6), -t))[0]])
 
 
 @dataclass(frozen=True)
@@ -147,7 +167,9 @@ class Decision:
     not ranked); metrics / verdict: the occlusion module's table and verdict, None when
     it is off; fallback: no candidate passed every stage; emergency: the chosen one is
     an appended emergency stop; reasons: why each candidate is infeasible; timings: ms
-    per stage (planning, metrics, assessment).
+    per stage (planning, metrics, assessment); fallback_kind, fallback_reason: which
+    fallback was taken and why (None / "" without one); zones: the conflict zones the
+    planner kept out of (where it must not come to rest), if it used any.
     """
 
     candidates: TrajectoryBatch
@@ -162,6 +184,9 @@ class Decision:
     emergency: bool = False
     reasons: Reasons | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    fallback_kind: str | None = None
+    fallback_reason: str = ""
+    zones: ConflictZones | None = None
 
     def __post_init__(self) -> None:
         n = self.candidates.n
@@ -203,6 +228,7 @@ class Plan:
     choice: Choice
     emergency: TrajectoryBatch | None
     timings: dict[str, float]
+    zones: ConflictZones | None = None
 
     @property
     def batch(self) -> TrajectoryBatch:
@@ -252,6 +278,9 @@ class Plan:
             emergency=bool(self.choice.emergency),
             reasons=self.feasibility.reasons(("emergency stop",) if extra else ()),
             timings={k: v for k, v in self.timings.items() if k != "total"},
+            fallback_kind=self.choice.kind,
+            fallback_reason=self.choice.reason if self.choice.fallback else "",
+            zones=self.zones,
         )
 
 
@@ -262,19 +291,25 @@ def plan(
     cfg: PlannerConfig | None = None,
     obstacles: PhantomPredictions | None = None,
     occlusion: Occlusion | None = None,
+    zones: ConflictZones | None = None,
+    lateral: np.ndarray | None = None,
 ) -> Plan:
     """Sample -> feasibility -> costs and collision check against the detected obstacles'
     predictions (`obstacles`, on the planner's grid) -> occlusion check -> choice.
 
     state: Frenet state, or a Cartesian one (converted with zero path curvature).
     occlusion: an `OcclusionCheck` (or any callable of the same shape), None = the
-    occlusion module is off.
+    occlusion module is off. zones: where the ego must not come to rest; a candidate
+    that ends standing in one counts as colliding. lateral: end offsets to sample instead
+    of the configured ones (see `sample`). When every feasible candidate would touch a
+    detected obstacle, the one whose contact comes latest is taken (against traffic from
+    behind, keeping ahead of it), or the emergency stop if it does better.
     """
     cfg = cfg or PlannerConfig()
     if isinstance(state, EgoState):
         state = frenet_state(ref, state)
     t_all = t0 = time.perf_counter()
-    cand = sample(ref, state, cfg)
+    cand = sample(ref, state, cfg, lateral)
     traj = cand.traj
     feas = feasibility(cand, ego, cfg)
     # Known obstacles matter only for feasible candidates (the funnel's next stage).
@@ -283,6 +318,7 @@ def plan(
     known = known.expand(rows, traj.n) if known is not None else None
     cst = costs(cand, cfg, obstacles, ego, table=known)
     free = collision_free(cand, obstacles, ego, table=known)
+    free &= ~rests_in(zones, traj, ego, free)
     timings = {"planning": (time.perf_counter() - t0) * 1e3}
     table = verdict = None
     if occlusion is not None:
@@ -294,9 +330,59 @@ def plan(
     stop = None
     if choice.emergency:
         stop = emergency_stop(ref, state, cfg, ego)
-        if occlusion is not None:
+        choice = _least_bad(choice, traj.v, feas, cst, known, stop, obstacles, ego)
+        if not choice.emergency:
+            stop = None
+        elif occlusion is not None:
             # the stop is judged too, so that the frame explains it like any candidate
             batch = TrajectoryBatch.concat([traj, stop])
             table, verdict, _ = occlusion(batch, np.concatenate([feas.ok & free, [True]]))
     timings["total"] = (time.perf_counter() - t_all) * 1e3
-    return Plan(state, cand, feas, cst, free, table, verdict, choice, stop, timings)
+    return Plan(state, cand, feas, cst, free, table, verdict, choice, stop, timings, zones)
+
+
+def rests_in(
+    zones: ConflictZones | None, traj: TrajectoryBatch, ego: EgoParams, rows: np.ndarray
+) -> np.ndarray:
+    """(N,) candidates (among `rows`, a mask) that end standing inside a conflict zone."""
+    out = np.zeros(traj.n, dtype=bool)
+    if zones is None or zones.n == 0:
+        return out
+    i = np.flatnonzero(rows & (traj.v[:, -1] <= REST_SPEED))
+    if i.size:
+        out[i] = zones.hits(traj.x[i, -1], traj.y[i, -1], traj.heading[i, -1], ego)
+    return out
+
+
+def _least_bad(
+    choice: Choice,
+    v: np.ndarray,
+    feas: Feasibility,
+    cst: Costs,
+    known: MetricTable | None,
+    stop: TrajectoryBatch,
+    obstacles: PhantomPredictions | None,
+    ego: EgoParams,
+) -> Choice:
+    """Nothing feasible is collision-free: the latest contact among the feasible candidates
+    and the emergency stop (which stands where it stops)."""
+    if known is None or obstacles is None or obstacles.n == 0:
+        return choice
+    n = feas.ok.shape[0]
+    stop_ttc = float(obstacle_table(stop, obstacles, ego).column("ttc")[0])
+    ttc = np.concatenate([known.column("ttc"), [stop_ttc]])
+    ok = np.concatenate([feas.ok, [True]])
+    cost = np.concatenate([cst.total, [np.inf]])
+    speed = np.concatenate([v.mean(axis=1), stop.v.mean(axis=1)])
+    i = latest_contact(ok, ttc, speed, cost)
+    if i == n or i < 0:
+        return choice
+    how = "no contact" if np.isposinf(ttc[i]) else f"first contact at {ttc[i]:.1f} s"
+    return Choice(
+        i,
+        True,
+        choice.rank,
+        f"no feasible collision-free candidate: latest contact ({how}; emergency stop: "
+        f"{'none' if np.isposinf(stop_ttc) else f'{stop_ttc:.1f} s'})",
+        kind="latest_contact",
+    )

@@ -71,10 +71,18 @@ class Candidates:
         return int(np.argmin(err))
 
 
-def sample(ref: ReferencePath, state: FrenetState, cfg: PlannerConfig) -> Candidates:
-    """All candidates of the sampling grid from the current Frenet state."""
+def sample(
+    ref: ReferencePath,
+    state: FrenetState,
+    cfg: PlannerConfig,
+    lateral: np.ndarray | None = None,
+) -> Candidates:
+    """All candidates of the sampling grid from the current Frenet state. lateral: end
+    offsets (m) to sample instead of the configured ones (e.g. with the centres of
+    neighbouring lanes added); end velocities follow the ego's speed (`velocities_from`)."""
     t = cfg.t
-    ts, vs, ds = cfg.t_samples, cfg.v_samples, cfg.d_samples
+    ts, vs = cfg.t_samples, cfg.velocities_from(state.s_dot)
+    ds = cfg.d_samples if lateral is None else np.asarray(lateral, dtype=np.float64)
     nt, nv, nd = ts.size, vs.size, ds.size
     n = nt * nv * nd
     k = np.arange(n)

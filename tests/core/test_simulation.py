@@ -24,6 +24,7 @@ from occluscope.core.simulation import (
     advance,
     collision,
     perceive,
+    prepare,
     simulate,
 )
 from occluscope.core.types import (
@@ -178,7 +179,8 @@ def test_planner_hook_drives_the_loop():
 def test_default_planner_is_the_funnel():
     world = street_world()
     cfg = SimConfig()
-    fp = FrenetPlanner.for_world(world, (1,), cfg)
+    route, ref = prepare(world, cfg)
+    fp = FrenetPlanner.for_world(world, route, cfg, ref)
     assert fp.config.desired_speed == 8.0 and fp.occlusion
     run_default = simulate(world, SimConfig(max_time=1.0))
     run_hook = simulate(world, SimConfig(max_time=1.0), planner=fp)

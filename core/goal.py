@@ -1,0 +1,96 @@
+"""The goal of a planning problem, as the loop checks it and the planner aims for it.
+
+A CommonRoad goal is reached when the ego is in the goal region (area or lanelets) during
+the goal's time window at a speed within its velocity interval; any part may be missing.
+Benchmark problems made from recorded traffic often ask for exactly that: be in a short
+stretch of road between 8.9 and 9.9 s at most 5 m/s. A planner that cruises at the speed
+limit arrives too early or too fast, so `GoalTarget` turns the goal into a target along
+the reference path and `GoalTarget.speed` into the speed to aim for at each step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from .route import ReferencePath
+from .types import EgoState
+from .world import Goal, RoadMap
+
+SPEED_TOL = 1e-6  # m/s: a goal velocity interval is closed, up to rounding
+COMFORT_DECEL = 2.0  # m/s^2: how gently the planner adjusts its speed for the goal
+
+
+def goal_reached(goal: Goal, road: RoadMap, ego: EgoState, lanelet_ids: set[int]) -> bool:
+    """The ego is in the goal region (or on a goal lanelet) inside the time window at a
+    speed within the velocity interval; a time-only goal is reached once its window opens
+    (at a goal speed, if one is given)."""
+    if goal.time is not None and not (goal.time[0] - 1e-9 <= ego.time <= goal.time[1] + 1e-9):
+        return False
+    if goal.velocity is not None and not (
+        goal.velocity[0] - SPEED_TOL <= ego.v <= goal.velocity[1] + SPEED_TOL
+    ):
+        return False
+    pt = shapely.Point(ego.x, ego.y)
+    if goal.area is not None and not goal.area.is_empty:
+        return bool(goal.area.contains(pt))
+    if lanelet_ids:
+        return any(road.lanelets[i].polygon.contains(pt) for i in lanelet_ids)
+    return goal.time is not None or goal.velocity is not None
+
+
+@dataclass(frozen=True)
+class GoalTarget:
+    """The goal along the reference path: s_range (m) where the path runs through the goal
+    region (None: no region on the path), time (absolute s) and velocity (m/s) windows."""
+
+    s_range: tuple[float, float] | None
+    time: tuple[float, float] | None
+    velocity: tuple[float, float] | None
+
+    @staticmethod
+    def of(goal: Goal, ref: ReferencePath) -> GoalTarget:
+        s_range = None
+        if goal.area is not None and not goal.area.is_empty:
+            hit = shapely.get_coordinates(ref.linestring.intersection(goal.area))
+            if not len(hit):  # the region lies beside the path (a neighbouring lane)
+                hit = shapely.get_coordinates(goal.area.boundary)
+            s, _, _ = ref.to_frenet(hit)
+            s_range = (float(np.min(s)), float(np.max(s)))
+        return GoalTarget(s_range, goal.time, goal.velocity)
+
+    def speed(self, s: float, t: float, v: float, cruise: float) -> float:
+        """The speed to aim for at arc length s and time t (ego speed v): cruise, unless
+        that reaches the goal region before its time window opens (then slower, so as to
+        enter it a quarter into the window), and the goal velocity once it is time to
+        adjust to it (within the distance a comfortable change of speed takes)."""
+        target = cruise
+        if self.s_range is None:
+            if self.velocity is not None and self.time is not None and t >= self.time[0] - 3.0:
+                target = _clamp(target, self.velocity)
+            return target
+        s_in, s_out = self.s_range
+        ahead = s_in - s
+        if self.time is not None and t < self.time[0]:
+            lo, hi = self.time
+            t_in = lo + 0.25 * (hi - lo)  # aim to be there a quarter into the window
+            if ahead > 0.0 and t + ahead / max(cruise, 1e-3) < lo:  # cruising: too early
+                target = min(cruise, ahead / max(t_in - t, 1e-3))
+            elif ahead <= 0.0 and s < s_out:  # inside already: stay inside until it opens
+                target = min(cruise, 0.5 * (s_out - s) / max(t_in - t, 1e-3))
+        if self.velocity is not None:
+            v_goal = _clamp(target, self.velocity)
+            adjust = abs(v * v - v_goal * v_goal) / (2.0 * COMFORT_DECEL) + v * 1.0
+            if ahead <= adjust or s >= s_in:
+                target = v_goal
+        return max(target, 0.0)
+
+
+def _clamp(v: float, window: tuple[float, float]) -> float:
+    lo, hi = max(window[0], 0.0), window[1]
+    if not math.isfinite(hi):
+        return max(v, lo)
+    return min(max(v, lo), hi) if lo <= hi else hi
