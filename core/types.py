@@ -51,13 +51,17 @@ class EgoParams:
     length, width, wheelbase in m; max_accel and max_decel (both positive) in m/s^2;
     max_curvature in 1/m; max_curvature_rate in 1/(m s); max_yaw_rate in rad/s; max_speed in m/s;
     max_lat_accel (v^2 kappa) in m/s^2.
+
+    max_decel is the vehicle's largest deceleration: the a_max of the brake threat number, the
+    planner's feasibility limit and the deceleration of its emergency stop. The default 11.5
+    m/s^2 is that of the paper's vehicle (CommonRoad vehicle model 2).
     """
 
     length: float = 4.5
     width: float = 1.8
     wheelbase: float = 2.7
     max_accel: float = 3.0
-    max_decel: float = 8.0
+    max_decel: float = 11.5
     max_curvature: float = 0.3
     max_curvature_rate: float = 0.4
     max_yaw_rate: float = 1.2

@@ -1,525 +1,329 @@
-"""Required constant deceleration along the ego's own path (for the brake threat number).
+"""Required deceleration of the brake threat number (BTN), exact and per trajectory.
 
-Path model: the polyline through the trajectory's positions, extended straight along the
-final heading as far as coasting at v0 could reach. On segment k (from point k to k+1) the
-ego's heading is the trajectory's heading at point k, so at every point the pose equals the
-planned pose. Braking with constant a from t = 0 puts the ego at arc length
-s_b(t) = v0 t - a t^2 / 2 (until standstill, then v0^2 / (2 a)).
+Definition, per (trajectory, prediction) pair, against the prediction's nominal footprint:
 
-Exact scheme, vectorised. a_req = 0 where coasting at v0 (one pose per step) is
-contact-free. Otherwise, for each (trajectory, prediction, step) the interval of arc lengths
-at which the ego rectangle overlaps the phantom rectangle follows per path segment in
-closed form from the separating axis theorem (the projections are linear in the arc length
-on a segment; segments are pruned by bounding boxes first). s_b(t) is monotone in a, so the
-arc-length interval maps to an interval of decelerations; a_req is the smallest a >= 0 not
-covered by the union of these intervals over the steps (sort + cumulative max).
-Deceleration intervals are closed, so a_req is an infimum: at exactly a_req the footprints
-may touch.
+* a_req = 0 if the trajectory itself never touches the prediction on the common steps (its
+  TTC against it is inf).
+* Otherwise the ego brakes with a constant deceleration a from the trajectory's own state one
+  step ahead: the first step stays as planned, braking starts at arc length s1 = s(1) with
+  speed v1 = max(v[1], 0) at time t[1], along the trajectory's own path. a_req is the smallest
+  a that keeps the ego *behind* the contact at every later step t[k] > t[1]: with lo_k the
+  lowest arc length ahead of s1 at which the ego rectangle would overlap the prediction's
+  rectangle of step k, the ego must stay short of lo_k. With D = lo_k - s1 and
+  tau = t[k] - t[1] that takes 0 if v1 tau <= D, 2 (v1 tau - D) / tau^2 if the ego is still
+  moving at tau (D >= v1 tau / 2), else v1^2 / (2 D) (it stops short and stays); a_req is the
+  largest of these over the steps. It is an infimum: braking with exactly a_req touches lo_k.
+* a_req = inf if no braking avoids contact: contact at step 0 or 1 itself, or a step whose
+  contact covers s1 (D = 0), e.g. a phantom that walks into a standing ego.
+
+Braking harder never moves the ego forward, so a_req is monotone: of two trajectories from the
+same state along the same path, the one that is slower at every step never needs more, as long
+as the faster one touches the prediction (one that gets past first is contact-free: 0). Pieces
+of contact entirely behind s1 are those the ego has already passed; they never count.
+
+Path model: the polyline through the trajectory's positions, extended straight along the final
+heading as far as braking from v1 can reach (coasting at v1 from t[1] to the horizon). On
+segment k (point k to k+1; the last one is the extension) the ego has the trajectory's heading
+at point k, so at every point the pose is the planned one. From s1 on the ego is on segments
+1, 2, ...; a zero-length segment is its point with its own heading.
+
+Computation: on a segment the projections of the separating-axis test are linear in the arc
+length, so the set of contact arc lengths is an interval in closed form; lo_k is the start of
+the first non-empty one. Only touching pairs are worked on (the contact mask is the one TTC
+uses), and only steps and segments that bounding boxes and discs cannot rule out. A touching
+step k >= 2 bounds lo_k by its own arc length s(k), so a trajectory that touches and is slower
+than coasting at v1 always gets a_req > 0. One that runs ahead of coasting at v1 (it speeds
+up, or v[1] = 0 while it moves) can touch with a_req = 0: not speeding up avoids the contact.
+
+Two implementations compute a_req from the same batched arrays (`BrakeArrays`): a compiled
+kernel (numba, plain loops) and its numpy twin, the oracle it is tested against; the twin is
+used when compiled kernels are switched off (see `_jit`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from .aligned import Aligned
-from .geometry import circumradius, rect_overlap
 
-# per-segment float32 tables of the interval computation: the swept box, then the rest
-_BOX = ("u_mid", "u_half", "w_mid", "w_half")
-_REST = (
-    "ch",
-    "sh",
-    "seg",
-    "v_e1",
-    "v_e2",
-    "inv_e1",
-    "inv_e2",
-    "rx",
-    "ry",
-    "mdx",
-    "mdy",
-    "s0",
-    "s1",
-)
-_BIN = 0.5  # m, bin width of the arc-length lookup tables (only affects pruning)
-
-
-def _bin_counts(u: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lookup table for monotone rows u (R, K): table[r, j] = #{k : u[r, k] < u[r, 0] + j
-    width}. Returns (table, origin)."""
-    rows, k = u.shape
-    origin = u[:, 0]
-    rel = u - origin[:, None]
-    span = int(np.ceil(float(rel.max(initial=0.0)) / width)) + 2
-    b = np.floor(rel / width).astype(np.int64) + 1  # first grid index strictly above u
-    b = np.clip(b, 0, span)
-    flat = np.bincount(
-        (np.arange(rows)[:, None] * (span + 1) + b).ravel(), minlength=rows * (span + 1)
-    )
-    table = np.cumsum(flat.reshape(rows, span + 1), axis=1)
-    return table, origin
-
-
-def _lookup(table: np.ndarray, origin: np.ndarray, rows: np.ndarray, q: np.ndarray, up: bool):
-    """#{k : u_k < grid point} at the grid point just below (up=False) or strictly above
-    (up=True) q: a lower / upper bound of #{k : u_k < q} resp. #{k : u_k <= q}."""
-    span = table.shape[1] - 1
-    j = np.floor((q - origin[rows]) / _BIN)
-    j = j + 1 if up else j
-    j = np.clip(j, 0, span).astype(np.int64)
-    return table[rows, j]
-
-
-def _inverse(q: np.ndarray) -> np.ndarray:
-    """1/q with q = 0 mapped to a huge value of the same sign: the interval test then
-    yields everything or nothing, as it should for a projection that does not move."""
-    return 1.0 / (q + np.copysign(np.finfo(q.dtype).tiny * 1e8, q))
-
-
-def _decel(s: np.ndarray, v0: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Constant deceleration that puts the ego at arc length s at time t (> 0, v0 > 0)."""
-    reach = v0 * t
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rolling = 2.0 * (reach - s) / (t * t)
-        stopped = v0 * v0 / (2.0 * s)
-    a = np.where(s >= 0.5 * reach, rolling, stopped)
-    a = np.where(s >= reach, 0.0, a)
-    return np.where(s <= 0.0, np.inf, a)
-
-
-def _segment_of(starts: np.ndarray, q: np.ndarray, side: str) -> np.ndarray:
-    """Row-wise searchsorted: for sorted rows starts (R, K) and row-sorted queries q (R, Q),
-    #{k : starts[r, k] <= q} - 1 (side "right") or #{k : starts[r, k] < q} - 1 ("left"),
-    clipped to [0, K-1]. One global search thanks to per-row offsets."""
-    rows, k = starts.shape
-    lo = starts[:, :1]
-    width = float(max(np.max(starts - lo, initial=0.0), np.max(q - lo, initial=0.0))) + 1.0
-    off = np.arange(rows, dtype=np.float64)[:, None] * (2.0 * width)
-    flat = (starts - lo + off).ravel()
-    idx = np.searchsorted(flat, (np.maximum(q - lo, -0.5) + off).ravel(), side=side)
-    idx = idx.reshape(q.shape) - (np.arange(rows) * k)[:, None] - 1
-    return np.clip(idx, 0, k - 1)
+# m, added to the bounding-disc radii of the pruning tests so that rounding never rules out a
+# real contact; the exact test decides what is kept
+_MARGIN = 1e-6
 
 
 @dataclass(frozen=True)
-class _Polyline:
-    """The braking path of every trajectory: start speed v0 (N,), vertices vx, vy (N, T+1)
-    incl. the extension, arc lengths s (N, T+1), segment lengths seg and unit directions
-    mdx, mdy (N, T), and kseg (N, T), the segment of the coasting pose at each step."""
+class BrakeArrays:
+    """Everything both implementations read, for R (trajectory, prediction) pairs that touch.
 
-    v0: np.ndarray
+    Trajectories (M, ...) are the ones some pair uses: arc lengths s (M, T+1) of the path's
+    vertices vx, vy (M, T+1); segment lengths seg, unit directions mdx, mdy and ego headings
+    hc, hs (cos, sin) (M, T); speed v1 (M,). Predictions: centres px, py and headings pc, ps
+    (P, T), half-sides pa, pb (P,), step_ok (P, T). Pairs: trajectory row traj and prediction
+    pred (R,), contact (R, T) of the trajectory's own poses. Times t (T,) from t[0], ego
+    half-sides a, b.
+    """
+
+    t: np.ndarray
+    v1: np.ndarray
+    s: np.ndarray
     vx: np.ndarray
     vy: np.ndarray
-    s: np.ndarray
     seg: np.ndarray
     mdx: np.ndarray
     mdy: np.ndarray
-    kseg: np.ndarray
+    hc: np.ndarray
+    hs: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    pc: np.ndarray
+    ps: np.ndarray
+    pa: np.ndarray
+    pb: np.ndarray
+    step_ok: np.ndarray
+    traj: np.ndarray
+    pred: np.ndarray
+    contact: np.ndarray
+    a: float
+    b: float
 
 
-@dataclass(frozen=True)
-class _Path:
-    """What the exact interval search needs beyond the polyline: chord frame (ux, uy) and
-    monotonicity per trajectory, swept segment boxes, the arc-length lookup table and the
-    packed per-segment float32 tables."""
-
-    line: _Polyline
-    ux: np.ndarray
-    uy: np.ndarray
-    mono: np.ndarray
-    eu_max: np.ndarray
-    u_lo: np.ndarray
-    u_hi: np.ndarray
-    w_lo: np.ndarray
-    w_hi: np.ndarray
-    table_u: np.ndarray
-    org_u: np.ndarray
-    box4: np.ndarray  # (len(_BOX), N*T) float32 per-segment box tables
-    rest4: np.ndarray  # (len(_REST), N*T) float32 per-segment tables for the intervals
-
-
-def _polyline(al: Aligned) -> _Polyline:
-    n, steps = al.n, al.steps
-    v0 = np.maximum(al.ev[:, 0], 0.0)
-    vx = np.empty((n, steps + 1))
-    vy = np.empty((n, steps + 1))
-    vx[:, :steps], vy[:, :steps] = al.ex, al.ey
-    seg = np.hypot(np.diff(al.ex, axis=1), np.diff(al.ey, axis=1))
-    ext = np.maximum(v0 * al.t[-1] - seg.sum(axis=1), 0.0)
-    vx[:, steps] = al.ex[:, -1] + ext * al.ec[:, -1]
-    vy[:, steps] = al.ey[:, -1] + ext * al.es[:, -1]
-    seg = np.concatenate([seg, ext[:, None]], axis=1)
-    s = np.zeros((n, steps + 1))
-    np.cumsum(seg, axis=1, out=s[:, 1:])
-    moving = seg > 1e-12
-    safe = np.where(moving, seg, 1.0)
-    mdx = np.where(moving, np.diff(vx, axis=1) / safe, al.ec)
-    mdy = np.where(moving, np.diff(vy, axis=1) / safe, al.es)
-    kseg = _segment_of(s[:, :-1], v0[:, None] * al.t[None, :], "right")
-    return _Polyline(v0, vx, vy, s, seg, mdx, mdy, kseg)
-
-
-def _path(al: Aligned, line: _Polyline, a: float, b: float) -> _Path:
-    vx, vy, s, seg, mdx, mdy = line.vx, line.vy, line.s, line.seg, line.mdx, line.mdy
-    ch, sh = al.ec, al.es
-    # chord frame per trajectory (u along, w across); u is monotone for ordinary paths
-    cx, cy = vx[:, -1] - vx[:, 0], vy[:, -1] - vy[:, 0]
-    chord = np.hypot(cx, cy)
-    ok = chord > 1e-9
-    ux = np.where(ok, cx / np.where(ok, chord, 1.0), ch[:, 0])
-    uy = np.where(ok, cy / np.where(ok, chord, 1.0), sh[:, 0])
-    rx, ry = vx - vx[:, :1], vy - vy[:, :1]
-    u = rx * ux[:, None] + ry * uy[:, None]
-    w = ry * ux[:, None] - rx * uy[:, None]
-    mono = np.all(np.diff(u, axis=1) >= 0.0, axis=1)
-    # axis-aligned boxes (chord frame) swept by the ego rectangle along each segment
-    cphi = np.abs(ch * ux[:, None] + sh * uy[:, None])
-    sphi = np.abs(sh * ux[:, None] - ch * uy[:, None])
-    eu = a * cphi + b * sphi
-    ew = a * sphi + b * cphi
-    table_u, org_u = _bin_counts(np.where(mono[:, None], u, 0.0), _BIN)
-    u_lo = np.minimum(u[:, :-1], u[:, 1:]) - eu
-    u_hi = np.maximum(u[:, :-1], u[:, 1:]) + eu
-    w_lo = np.minimum(w[:, :-1], w[:, 1:]) - ew
-    w_hi = np.maximum(w[:, :-1], w[:, 1:]) + ew
-    rx0, ry0 = rx[:, :-1], ry[:, :-1]
-    tables = {
-        "ch": ch,
-        "sh": sh,
-        "rx": rx0,
-        "ry": ry0,
-        "mdx": mdx,
-        "mdy": mdy,
-        "seg": seg,
-        "s0": s[:, :-1],
-        "s1": s[:, 1:],
-        "v_e1": rx0 * ch + ry0 * sh,  # vertex on the ego axes
-        "v_e2": ry0 * ch - rx0 * sh,
-        "u_mid": 0.5 * (u_lo + u_hi),
-        "u_half": 0.5 * (u_hi - u_lo),
-        "w_mid": 0.5 * (w_lo + w_hi),
-        "w_half": 0.5 * (w_hi - w_lo),
-    }
-    f4 = {k: np.ascontiguousarray(v, dtype=np.float32).ravel() for k, v in tables.items()}
-    # 1 / motion along the ego axes
-    f4["inv_e1"] = _inverse((ch * mdx + sh * mdy).astype(np.float32).ravel())
-    f4["inv_e2"] = _inverse((ch * mdy - sh * mdx).astype(np.float32).ravel())
-    # packed row-wise, so that one np.take gathers every table for a batch of segments
-    box4 = np.stack([f4[k] for k in _BOX])
-    rest4 = np.stack([f4[k] for k in _REST])
-    return _Path(
-        line=line,
-        ux=ux,
-        uy=uy,
-        mono=mono,
-        eu_max=eu.max(axis=1),
-        u_lo=u_lo,
-        u_hi=u_hi,
-        w_lo=w_lo,
-        w_hi=w_hi,
-        table_u=table_u,
-        org_u=org_u,
-        box4=box4,
-        rest4=rest4,
-    )
-
-
-def _contact_grid(al: Aligned, gx, gy, gc, gs, a: float, b: float) -> np.ndarray:
-    """(N, P, T) contact of ego poses (N, T) (centre gx, gy; heading gc, gs) with the
-    nominal phantom footprints: bounding discs first, separating axes for the rest."""
-    dx = al.px[None] - gx[:, None]
-    dy = al.py[None] - gy[:, None]
-    d2 = dx * dx + dy * dy
-    pa, pb = 0.5 * al.pl, 0.5 * al.pw
-    near = ((circumradius(a, b) + circumradius(pa, pb)) ** 2)[None, :, None]
-    sure = ((min(a, b) + np.minimum(pa, pb)) ** 2)[None, :, None]
-    hit = d2 <= sure
-    idx = np.flatnonzero((d2 <= near) & ~hit)
-    if idx.size:
-        steps = al.steps
-        nn, rem = np.divmod(idx, al.p * steps)
-        pp, tt = np.divmod(rem, steps)
-        et, pt = nn * steps + tt, pp * steps + tt
-        hit.ravel()[idx] = rect_overlap(
-            dx.ravel()[idx],
-            dy.ravel()[idx],
-            gc.ravel()[et],
-            gs.ravel()[et],
-            a,
-            b,
-            al.pc.ravel()[pt],
-            al.ps.ravel()[pt],
-            pa[pp],
-            pb[pp],
-        )
-    return hit
-
-
-def _coasting(al: Aligned, line: _Polyline, a: float, b: float) -> np.ndarray:
-    """(N, P) True where coasting at v0 along the path touches the prediction at some
-    step (one pose per trajectory and step, shared by all predictions)."""
-    n, steps = al.n, al.steps
-    arc = line.v0[:, None] * al.t[None, :]
-    nk = np.arange(n)[:, None] * steps + line.kseg
-
-    def at(x):
-        return x.ravel()[nk]
-
-    sigma = np.minimum(arc - at(line.s[:, :-1]), at(line.seg))
-    gx = at(line.vx[:, :-1]) + sigma * at(line.mdx)
-    gy = at(line.vy[:, :-1]) + sigma * at(line.mdy)
-    return _contact_grid(al, gx, gy, at(al.ec), at(al.es), a, b).any(axis=2)
-
-
-def _intervals(al: Aligned, path: _Path, ci: np.ndarray, a: float, b: float):
-    """Deceleration intervals of the (n, p, t) flat indices ci (sorted): arrays
-    (n, p, t, slot, a_lo, a_hi) of up to two runs of contact per step."""
-    p, steps = al.p, al.steps
-    t = al.t
-    cn, rem = np.divmod(ci, p * steps)
-    cpi, ctt = np.divmod(rem, steps)
-    pt = cpi * steps + ctt
-    ux, uy = path.ux[cn], path.uy[cn]
-    qx = al.px.ravel()[pt] - path.line.vx[cn, 0]
-    qy = al.py.ravel()[pt] - path.line.vy[cn, 0]
-    uc = qx * ux + qy * uy
-    wc = qy * ux - qx * uy
-    fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
-    cpsi = np.abs(fc * ux + fs * uy)
-    spsi = np.abs(fs * ux - fc * uy)
-    pa, pb = 0.5 * al.pl[cpi], 0.5 * al.pw[cpi]
-    pu = pa * cpsi + pb * spsi
-    pw = pa * spsi + pb * cpsi
-
-    # segment window per candidate from the u-range (monotone rows) and reachability: at
-    # step t the ego is at an arc length <= v0 t, i.e. on a segment <= the coasting one
-    reach_u = path.eu_max[cn] + pu
-    k_lo = np.maximum(_lookup(path.table_u, path.org_u, cn, uc - reach_u, up=False) - 1, 0)
-    k_hi = np.minimum(_lookup(path.table_u, path.org_u, cn, uc + reach_u, up=True) - 1, steps - 1)
-    mono = path.mono[cn]
-    k_lo = np.where(mono, k_lo, 0)
-    k_hi = np.where(mono, k_hi, steps - 1)
-    nt = cn * steps + ctt
-    k_hi = np.minimum(k_hi, path.line.kseg.ravel()[nt])
-    count = np.maximum(k_hi - k_lo + 1, 0)
-    total = int(count.sum())
-    empty = (np.zeros(0, np.int64),) * 4 + (np.zeros(0),) * 2
-    if total == 0:
-        return empty
-    owner = np.repeat(np.arange(ci.size), count)
-    nk = np.repeat(cn * steps + k_lo - (np.cumsum(count) - count), count)
-    nk += np.arange(total)
-
-    # The per-(candidate, segment) work runs in float32 (3x faster than float64 here) in
-    # coordinates relative to each trajectory's start, i.e. within ~100 m: rounding is
-    # ~1e-5 m, far below what EPS resolves. Box tests get a 1 mm margin so that rounding
-    # never rejects a real contact.
-    f4 = np.float32
-    v0t_c = path.line.v0[cn] * t[ctt]
-    c4 = np.stack([uc, wc, pu + 1e-3, pw + 1e-3, qx, qy, fc, fs, pa, pb, v0t_c]).astype(f4)
-
-    box = np.take(path.box4, nk, axis=1)
-    near = np.take(c4[:4], owner, axis=1)
-    hit = np.abs(near[0] - box[0]) <= near[2] + box[1]
-    hit &= np.abs(near[1] - box[2]) <= near[3] + box[3]
-    sel = np.flatnonzero(hit)
-    if sel.size == 0:
-        return empty
-    owner, nk = owner[sel], nk[sel]
-    seg_tab = dict(zip(_REST, np.take(path.rest4, nk, axis=1), strict=True))
-    cand = np.take(c4[4:], owner, axis=1)
-
-    def per_nk(name: str) -> np.ndarray:
-        return seg_tab[name]
-
-    def per_cand(j: int) -> np.ndarray:  # j indexes c4's rows
-        return cand[j - 4]
-
-    # exact arc-length interval on each segment (separating axes, linear in sigma): on each
-    # axis the projection p(sigma) = -(p0 + sigma q) must satisfy |p| <= r, i.e. sigma in
-    # [c - h, c + h] with c = p0 / q, h = r / |q| (1/q from _inverse: huge where q = 0)
-    hc, hs = per_nk("ch"), per_nk("sh")
-    qx4, qy4 = per_cand(4), per_cand(5)
-    fc4, fs4 = per_cand(6), per_cand(7)
-    pa4, pb4 = per_cand(8), per_cand(9)
-    a4, b4 = f4(a), f4(b)
-    ct = hc * fc4
-    ct += hs * fs4
-    np.abs(ct, out=ct)
-    st = hc * fs4
-    st -= hs * fc4
-    np.abs(st, out=st)
-    seg4 = per_nk("seg")
-
-    def axis(lo, hi, p0, inv, ainv, r):
-        p0 *= inv
-        r *= ainv
-        if lo is None:
-            lo = p0 - r
-            np.maximum(lo, 0.0, out=lo)
-            p0 += r
-            hi = np.minimum(p0, seg4, out=p0)
-            return lo, hi
-        p0 -= r
-        np.maximum(lo, p0, out=lo)
-        p0 += r
-        p0 += r
-        np.minimum(hi, p0, out=hi)
-        return lo, hi
-
-    # ego axes: p0 = q.e - v.e, 1/q from the tables
-    p0 = qx4 * hc
-    p0 += qy4 * hs
-    p0 -= per_nk("v_e1")
-    r = pa4 * ct
-    r += pb4 * st
-    r += a4
-    inv = per_nk("inv_e1")
-    lo, hi = axis(None, None, p0, inv, np.abs(inv), r)
-    p0 = qy4 * hc
-    p0 -= qx4 * hs
-    p0 -= per_nk("v_e2")
-    r = pa4 * st
-    r += pb4 * ct
-    r += b4
-    inv = per_nk("inv_e2")
-    axis(lo, hi, p0, inv, np.abs(inv), r)
-    # phantom axes: p0 = (q - vertex).f, q = motion.f
-    dx = qx4 - per_nk("rx")
-    dy = qy4 - per_nk("ry")
-    mx, my = per_nk("mdx"), per_nk("mdy")
-    q = mx * fc4
-    q += my * fs4
-    inv = _inverse(q)
-    p0 = dx * fc4
-    p0 += dy * fs4
-    r = a4 * ct
-    r += b4 * st
-    r += pa4
-    axis(lo, hi, p0, inv, np.abs(inv), r)
-    q = my * fc4
-    q -= mx * fs4
-    inv = _inverse(q)
-    p0 = dy * fc4
-    p0 -= dx * fs4
-    r = a4 * st
-    r += b4 * ct
-    r += pb4
-    axis(lo, hi, p0, inv, np.abs(inv), r)
-
-    s1 = per_nk("s0")
-    s2 = s1 + hi
-    s1 += lo
-    # pieces reaching the segment's end end exactly at the next vertex, so that float32
-    # rounding cannot open a spurious gap between adjacent pieces
-    end = hi >= seg4
-    np.maximum(s2, per_nk("s1") * end, out=s2)
-    np.minimum(s2, per_cand(10), out=s2)
-    keep = np.flatnonzero(s2 >= s1)
-    if keep.size == 0:
-        return empty
-    s1, s2, owner = s1[keep], s2[keep], owner[keep]
-
-    # merge contiguous pieces of one (n, p, t) into runs; two runs per step are kept apart
-    # (a third or later one is merged into the second: conservative, and only possible on
-    # paths that come back to the phantom)
-    first = np.empty(owner.size, bool)
-    first[0] = True
-    np.not_equal(owner[1:], owner[:-1], out=first[1:])
-    new_run = first.copy()
-    new_run[1:] |= s1[1:] > s2[:-1] + f4(1e-6)
-    run = np.cumsum(new_run, dtype=np.int32)
-    run -= 1
-    slot = np.maximum.accumulate(run * first)
-    np.subtract(run, slot, out=slot)
-    np.minimum(slot, 1, out=slot)
-    key = owner * 2 + slot
-    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    r_s1 = np.minimum.reduceat(s1, starts).astype(np.float64)
-    r_s2 = np.maximum.reduceat(s2, starts).astype(np.float64)
-    r_own = owner[starts]
-
-    # arc-length interval -> deceleration interval (s_b decreases monotonically with a);
-    # arc lengths beyond v0 t (float32) are reached by coasting: exactly v0 t
-    rv0, rt = path.line.v0[cn[r_own]], t[ctt[r_own]]
-    reach = rv0 * rt
-    r_s2 = np.where(r_s2 >= reach.astype(f4), reach, r_s2)
-    still = reach <= 0.0
-    a_lo = np.where(still, 0.0, _decel(r_s2, rv0, rt))
-    a_hi = np.where(still, np.inf, _decel(r_s1, rv0, rt))
-    return cn[r_own], cpi[r_own], ctt[r_own], slot[starts], a_lo, a_hi
-
-
-def _chain_end(lo_d: np.ndarray, hi_d: np.ndarray) -> np.ndarray:
-    """Smallest a >= 0 not covered by the closed intervals [lo_d, hi_d] (rows x slots;
-    empty slots lo = inf): intervals sorted by lower end, cumulative max of upper ends."""
-    order = np.argsort(lo_d, axis=1)
-    lo_s = np.take_along_axis(lo_d, order, axis=1)
-    hi_s = np.take_along_axis(hi_d, order, axis=1)
-    reach = np.maximum.accumulate(hi_s, axis=1)
-    gap = lo_s[:, 1:] > reach[:, :-1]
-    j = np.where(gap.any(axis=1), np.argmax(gap, axis=1), lo_d.shape[1] - 1)
-    end = reach[np.arange(lo_d.shape[0]), j]
-    return np.where(lo_s[:, 0] > 0.0, 0.0, end)
-
-
-def required_deceleration(al: Aligned) -> np.ndarray:
-    """(N, P) smallest constant deceleration (m/s^2) from t = 0 that keeps trajectory n free
-    of contact with prediction p's nominal footprint at every step; inf if none does."""
-    n, p = al.n, al.p
+def required_deceleration(al: Aligned, contact: np.ndarray) -> np.ndarray:
+    """(N, P) a_req in m/s^2 (see the module docstring); contact (N, P, T) is the footprint
+    contact of the trajectories' own poses with the nominal predictions."""
+    n, p, steps = al.n, al.p, al.steps
     out = np.zeros((n, p))
     if n == 0 or p == 0:
         return out
-    a, b = 0.5 * al.ego.length, 0.5 * al.ego.width
-    line = _polyline(al)
-    coast = _coasting(al, line, a, b)
-    keep = np.flatnonzero(coast.any(axis=1))
-    if keep.size == 0:
+    touch = contact.any(axis=2)
+    if steps < 3:  # contact can only be at step 0 or 1, which braking cannot avoid
+        out[touch] = np.inf
         return out
-    # the exact work only for the trajectories whose coasting touches a prediction
-    hits = np.flatnonzero(coast.ravel())
-    per_traj = ("ex", "ey", "eh", "ev", "ec", "es", "ego_ok", "defined")
-    sub = replace(al, **{f: getattr(al, f)[keep] for f in per_traj})
-    line = _Polyline(*(getattr(line, f.name)[keep] for f in fields(_Polyline)))
-    rows = np.searchsorted(keep, hits // p) * p + hits % p
-    sub_out = np.zeros((keep.size, p))
-    sub_out.ravel()[rows] = _required(sub, line, rows, a, b)
-    out[keep] = sub_out
+    rows = np.flatnonzero(touch)
+    if rows.size == 0:
+        return out
+    out.ravel()[rows] = solve(brake_arrays(al, contact, rows))
     return out
 
 
-def _required(al: Aligned, line: _Polyline, rows: np.ndarray, a: float, b: float):
-    """a_req of the (trajectory, prediction) rows (flat n * P + p, sorted) whose coasting
-    touches the prediction."""
-    p, steps = al.p, al.steps
-    path = _path(al, line, a, b)
-    # steps of those (trajectory, prediction) rows whose phantom box meets the path's box
-    rn, rp = rows // p, rows % p
-    pt = rp[:, None] * steps + np.arange(steps)[None, :]
-    qx = al.px.ravel()[pt] - path.line.vx[rn, :1]
-    qy = al.py.ravel()[pt] - path.line.vy[rn, :1]
-    ux, uy = path.ux[rn, None], path.uy[rn, None]
-    uc, wc = qx * ux + qy * uy, qy * ux - qx * uy
-    fc, fs = al.pc.ravel()[pt], al.ps.ravel()[pt]
-    pa, pb = 0.5 * al.pl[rp, None], 0.5 * al.pw[rp, None]
-    cpsi, spsi = np.abs(fc * ux + fs * uy), np.abs(fs * ux - fc * uy)
-    pu, pw = pa * cpsi + pb * spsi, pa * spsi + pb * cpsi
-    near = (uc + pu >= path.u_lo.min(axis=1)[rn, None]) & (
-        uc - pu <= path.u_hi.max(axis=1)[rn, None]
-    )
-    near &= (wc + pw >= path.w_lo.min(axis=1)[rn, None]) & (
-        wc - pw <= path.w_hi.max(axis=1)[rn, None]
-    )
-    near &= al.step_ok[rp]
-    r, tt = np.nonzero(near)
-    ci = rows[r] * steps + tt  # flat (n, p, t) index, sorted
+def solve(arr: BrakeArrays) -> np.ndarray:
+    """(R,) a_req of the pairs."""
+    return a_req_numpy(*(getattr(arr, f.name) for f in fields(arr)))
 
-    i_n, i_p, i_t, i_slot, a_lo, a_hi = _intervals(al, path, ci, a, b)
-    col = np.searchsorted(rows, i_n * p + i_p)
-    lo_d = np.full((rows.size, 2 * steps), np.inf)
-    hi_d = np.full((rows.size, 2 * steps), -np.inf)
-    lo_d[col, i_t * 2 + i_slot] = a_lo
-    hi_d[col, i_t * 2 + i_slot] = a_hi
-    return _chain_end(lo_d, hi_d)
+
+def brake_arrays(al: Aligned, contact: np.ndarray, rows: np.ndarray) -> BrakeArrays:
+    """The batched arrays of the flat (n * P + p) pair indices rows (sorted); needs T >= 2."""
+    p, steps = al.p, al.steps
+    used, traj = np.unique(rows // p, return_inverse=True)
+    ex, ey, ec, es = al.ex[used], al.ey[used], al.ec[used], al.es[used]
+    v1 = np.maximum(al.ev[used, 1], 0.0)
+    m = used.size
+    seg = np.empty((m, steps))
+    seg[:, :-1] = np.hypot(np.diff(ex, axis=1), np.diff(ey, axis=1))
+    s = np.zeros((m, steps + 1))
+    np.cumsum(seg[:, :-1], axis=1, out=s[:, 1:steps])
+    seg[:, -1] = np.maximum(s[:, 1] + v1 * (al.t[-1] - al.t[1]) - s[:, steps - 1], 0.0)
+    s[:, steps] = s[:, steps - 1] + seg[:, -1]
+    vx = np.empty((m, steps + 1))
+    vy = np.empty((m, steps + 1))
+    vx[:, :steps], vy[:, :steps] = ex, ey
+    vx[:, steps] = ex[:, -1] + seg[:, -1] * ec[:, -1]
+    vy[:, steps] = ey[:, -1] + seg[:, -1] * es[:, -1]
+    moving = seg > 0.0
+    safe = np.where(moving, seg, 1.0)
+    mdx = np.where(moving, np.diff(vx, axis=1) / safe, ec)
+    mdy = np.where(moving, np.diff(vy, axis=1) / safe, es)
+    # the extension's direction is the final heading exactly, not the rounded difference
+    mdx[:, -1], mdy[:, -1] = ec[:, -1], es[:, -1]
+    c = np.ascontiguousarray
+    return BrakeArrays(
+        t=c(al.t, dtype=np.float64),
+        v1=c(v1),
+        s=s,
+        vx=vx,
+        vy=vy,
+        seg=seg,
+        mdx=c(mdx),
+        mdy=c(mdy),
+        hc=c(ec),
+        hs=c(es),
+        px=c(al.px),
+        py=c(al.py),
+        pc=c(al.pc),
+        ps=c(al.ps),
+        pa=c(0.5 * al.pl),
+        pb=c(0.5 * al.pw),
+        step_ok=c(al.step_ok),
+        traj=c(traj.astype(np.int64)),
+        pred=c((rows % p).astype(np.int64)),
+        contact=c(contact.reshape(-1, steps)[rows]),
+        a=float(0.5 * al.ego.length),
+        b=float(0.5 * al.ego.width),
+    )
+
+
+# ------------------------------------------------------------------------- numpy twin
+
+
+def _decel(d: np.ndarray, v1: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Smallest constant deceleration from speed v1 that keeps the ego short of the arc
+    distance d > 0 at time tau > 0 after the start of braking; inf for d <= 0."""
+    reach = v1 * tau
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rolling = 2.0 * (reach - d) / (tau * tau)
+        stopped = v1 * v1 / (2.0 * d)
+    out = np.where(d >= 0.5 * reach, rolling, stopped)
+    out = np.where(d >= reach, 0.0, out)
+    return np.where(d <= 0.0, np.inf, out)
+
+
+def _axis(lo, hi, p0, q, r):
+    """Narrow the arc interval [lo, hi] on a segment to sigma with |p0 - sigma q| <= r."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        up = (p0 + r) / q
+        down = (p0 - r) / q
+    pos = q > 0.0
+    lo_q = np.where(pos, down, up)
+    hi_q = np.where(pos, up, down)
+    still = np.flatnonzero(q == 0.0)  # the projection does not move: all or nothing
+    if still.size:
+        inside = np.abs(p0[still]) <= r[still]
+        lo_q[still] = np.where(inside, -np.inf, np.inf)
+        hi_q[still] = np.where(inside, np.inf, -np.inf)
+    return np.maximum(lo, lo_q), np.minimum(hi, hi_q)
+
+
+def _count_below(rows: np.ndarray, q: np.ndarray, side: str) -> np.ndarray:
+    """Row-wise searchsorted: #{j : rows[r, j] < q[r, i]} (side "left") or <= ("right") for
+    rows sorted along axis 1, in one global search thanks to per-row offsets. The offsets
+    round the comparison to ~1e-9 m: for pruning windows with a margin, not for decisions."""
+    m, width = rows.shape[1], float(np.ptp(rows, axis=1).max(initial=0.0)) + 1.0
+    lo = rows[:, :1]
+    off = np.arange(rows.shape[0], dtype=np.float64)[:, None] * (2.0 * width)
+    qq = np.clip(q - lo, -0.5, width - 0.5) + off
+    idx = np.searchsorted((rows - lo + off).ravel(), qq.ravel(), side=side).reshape(q.shape)
+    return idx - (np.arange(rows.shape[0]) * m)[:, None]
+
+
+def _chord(vx, vy, hc, hs):
+    """Coordinates u (M, T+1) of the path's vertices along its chord (first to last vertex;
+    the start heading for closed paths), the chord's direction and whether u is monotone."""
+    cx, cy = vx[:, -1] - vx[:, 0], vy[:, -1] - vy[:, 0]
+    chord = np.hypot(cx, cy)
+    ok = chord > 1e-9
+    ux = np.where(ok, cx / np.where(ok, chord, 1.0), hc[:, 0])
+    uy = np.where(ok, cy / np.where(ok, chord, 1.0), hs[:, 0])
+    u = (vx - vx[:, :1]) * ux[:, None] + (vy - vy[:, :1]) * uy[:, None]
+    return u, ux, uy, np.all(np.diff(u, axis=1) >= 0.0, axis=1)
+
+
+def segment_interval(qx, qy, fc, fs, pa, pb, vx, vy, mx, my, hc, hs, seg, a, b):
+    """Arc interval (lo, hi) along a segment (start vx, vy, unit direction mx, my, length
+    seg, ego heading hc, hs) on which the ego rectangle (half-sides a, b) overlaps the
+    rectangle centred at qx, qy (heading fc, fs, half-sides pa, pb); empty where lo > hi.
+    Separating axes: the ego's two and the other rectangle's two."""
+    ct = np.abs(hc * fc + hs * fs)
+    st = np.abs(hc * fs - hs * fc)
+    dx = qx - vx
+    dy = qy - vy
+    lo = np.zeros_like(dx)
+    hi = seg + lo
+    lo, hi = _axis(lo, hi, dx * hc + dy * hs, mx * hc + my * hs, a + pa * ct + pb * st)
+    lo, hi = _axis(lo, hi, dy * hc - dx * hs, my * hc - mx * hs, b + pa * st + pb * ct)
+    lo, hi = _axis(lo, hi, dx * fc + dy * fs, mx * fc + my * fs, pa + a * ct + b * st)
+    lo, hi = _axis(lo, hi, dy * fc - dx * fs, my * fc - mx * fs, pb + a * st + b * ct)
+    return lo, hi
+
+
+def a_req_numpy(
+    t, v1, s, vx, vy, seg, mdx, mdy, hc, hs, px, py, pc, ps, pa, pb, step_ok, traj, pred,
+    contact, a, b,
+):  # fmt: skip
+    """(R,) a_req of the pairs, vectorised over (pair, step, segment) candidates."""
+    steps = t.shape[0]
+    rn, rp = traj, pred
+    s1 = s[rn, 1]
+    out = np.where(contact[:, 0] | contact[:, 1], np.inf, 0.0)
+    # (pair, step) candidates: steps 2.. of defined prediction steps
+    ks = np.arange(2, steps)
+    tau = t[ks] - t[1]
+    live = step_ok[rp][:, ks] & np.isfinite(out)[:, None]
+    reach = v1[rn][:, None] * tau[None, :]
+    limit = s1[:, None] + reach
+    # a touching step bounds lo_k by its own point s(k)
+    touch = contact[:, ks] & live
+    anchor = np.where(touch, s[rn][:, ks] - s1[:, None], np.inf)
+    best = _decel(anchor, v1[rn][:, None], tau[None, :]).max(axis=1, initial=0.0)
+    # segments 1 .. g_hi start within the reach (at s1 for a standing ego); past a touching
+    # step k they cannot lower lo_k below s(k)
+    g_hi = (s[rn, None, :steps] <= limit[:, :, None]).sum(axis=2) - 1
+    g_hi = np.where(touch, np.minimum(g_hi, ks[None, :] - 1), g_hi)
+    # prune (pair, step) by the box of the vertices 1 .. g_hi + 1 of the path
+    rad = np.hypot(a, b) + np.hypot(pa, pb)[rp] + _MARGIN
+    qx, qy = px[rp][:, ks], py[rp][:, ks]
+    cand = live & (g_hi >= 1)
+    last = np.clip(g_hi, 0, steps - 1)
+    for v, q in ((vx, qx), (vy, qy)):
+        lo_v = np.take_along_axis(np.minimum.accumulate(v[rn, 1:], axis=1), last, axis=1)
+        hi_v = np.take_along_axis(np.maximum.accumulate(v[rn, 1:], axis=1), last, axis=1)
+        cand &= (q >= lo_v - rad[:, None]) & (q <= hi_v + rad[:, None])
+    # segment window g_lo .. g_hi near the phantom along the chord (start to end of the path),
+    # where the path runs monotonically along it
+    g_lo = np.ones_like(g_hi)
+    u, ux, uy, mono = _chord(vx, vy, hc, hs)
+    mono = mono[rn]
+    if mono.any():
+        um = u[rn[mono]]
+        uq = (qx[mono] - vx[rn[mono], :1]) * ux[rn[mono], None]
+        uq += (qy[mono] - vy[rn[mono], :1]) * uy[rn[mono], None]
+        rm = rad[mono][:, None]
+        g_lo[mono] = np.maximum(_count_below(um[:, 1:], uq - rm, "left"), 1)
+        near_end = _count_below(um[:, :steps], uq + rm, "right") - 1
+        g_hi[mono] = np.minimum(g_hi[mono], near_end)
+    cand &= g_hi >= g_lo
+    # skip steps that cannot exceed what the touching steps already require: on the window
+    # D >= s(g_lo) - s1
+    bound = _decel(np.take_along_axis(s[rn], g_lo, axis=1) - s1[:, None], v1[rn][:, None], tau)
+    cand &= bound > best[:, None]
+    ci, ck = np.nonzero(cand)
+    start = g_lo[ci, ck]
+    count = g_hi[ci, ck] - start + 1
+    total = int(count.sum())
+    if total == 0:
+        return np.maximum(out, best)
+    # lo_k is the start of the first non-empty interval in segment order: wave j tests segment
+    # start + j of every (pair, step) not resolved yet
+    seg_tab = np.stack([x[:, :steps].ravel() for x in (vx, vy, mdx, mdy, hc, hs, seg, s)], axis=1)
+    ph_tab = np.stack([x.ravel() for x in (px, py, pc, ps)], axis=1)
+    base_ng = rn[ci] * steps + start
+    flat_pk = rp[ci] * steps + ks[ck]
+    rad2 = rad[ci] * rad[ci]
+    pa_c, pb_c = pa[rp[ci]], pb[rp[ci]]
+    dmin = np.full(ci.size, np.inf)
+    todo = np.arange(ci.size)
+    for j in range(int(count.max())):
+        todo = todo[(count[todo] > j) & (dmin[todo] == np.inf)]
+        if todo.size == 0:
+            break
+        sr = np.take(seg_tab, base_ng[todo] + j, axis=0)
+        ph = np.take(ph_tab, flat_pk[todo], axis=0)
+        x0, y0, mx, my, sg = sr[:, 0], sr[:, 1], sr[:, 2], sr[:, 3], sr[:, 6]
+        qxc, qyc = ph[:, 0], ph[:, 1]
+        # bounding disc of the ego against the segment first
+        along = np.clip((qxc - x0) * mx + (qyc - y0) * my, 0.0, sg)
+        ddx = qxc - (x0 + along * mx)
+        ddy = qyc - (y0 + along * my)
+        near = np.flatnonzero(ddx * ddx + ddy * ddy <= rad2[todo])
+        if near.size == 0:
+            continue
+        sr, ph, o = sr[near], ph[near], todo[near]
+        lo, hi = segment_interval(
+            ph[:, 0], ph[:, 1], ph[:, 2], ph[:, 3], pa_c[o], pb_c[o],
+            sr[:, 0], sr[:, 1], sr[:, 2], sr[:, 3], sr[:, 4], sr[:, 5], sr[:, 6], a, b,
+        )  # fmt: skip
+        hit = lo <= hi
+        dmin[o[hit]] = (sr[hit, 7] + lo[hit]) - s1[ci[o[hit]]]
+    value = _decel(dmin, v1[rn[ci]], tau[ck])
+    np.maximum.at(best, ci, value)
+    return np.maximum(out, best)

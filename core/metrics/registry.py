@@ -380,9 +380,9 @@ def _harm(ctx: Context) -> Harm:
     return Harm(harm, risk)
 
 
-@intermediate("brake")
+@intermediate("brake", requires=("contact",))
 def _brake(ctx: Context) -> np.ndarray:
-    return required_deceleration(ctx.al)
+    return required_deceleration(ctx.al, ctx.get("contact").mask)
 
 
 # --------------------------------------------------------------------------- metrics
@@ -456,10 +456,13 @@ def risk(ctx: Context):
 
 @metric("btn", unit="", worse="higher", no_conflict=0.0, requires=("brake",))
 def btn(ctx: Context):
-    """Brake threat number: a_req / ego.max_decel, a_req the smallest constant deceleration
-    from t = 0 (from the initial speed, along the trajectory's own path) that avoids contact
-    with a prediction's nominal footprint at every step; 0 if coasting at the initial speed
-    is contact-free, inf if no braking avoids contact; max over predictions."""
+    """Brake threat number: a_req / ego.max_decel, max over predictions. 0 if the
+    trajectory never touches the prediction's nominal footprint (its ttc is inf); otherwise
+    a_req is the smallest constant deceleration that, applied from the trajectory's state one
+    step ahead (arc length s(1), speed v[1], time t[1]) along its own path, keeps the ego
+    behind the contact at every later step (closed form per step, exact; see brake.py);
+    inf if contact at step 0 or 1, or contact covering s(1), cannot be avoided by braking.
+    Not capped: values above 1 need more than the ego's largest deceleration."""
     return _worst_max(ctx.get("brake") / ctx.al.ego.max_decel)
 
 

@@ -20,7 +20,7 @@ from occluscope.core.types import AgentType, EgoParams, PhantomPredictions, Traj
 DT = 0.1
 STEPS = 31
 T = np.arange(STEPS) * DT
-EGO = EgoParams()  # 4.5 x 1.8, max_decel 8
+EGO = EgoParams()  # 4.5 x 1.8
 
 
 def ego_straight(v: float = 10.0, y: float = 0.0) -> TrajectoryBatch:
@@ -92,7 +92,7 @@ def test_pedestrian_crossing_miss():
     assert m["wttc"] == math.inf
     assert m["dce"] == pytest.approx(0.77, abs=1e-9)
     assert m["ttce"] == pytest.approx(2.2)
-    assert m["btn"] == 0.0  # coasting is contact-free
+    assert m["btn"] == 0.0  # no contact
 
 
 # ---------------------------------------------------------------------------- head-on
@@ -139,28 +139,27 @@ def _standing_pedestrian(x: float, y: float = 0.0) -> PhantomPredictions:
 
 def test_btn_brakes_in_time():
     # Standing pedestrian at x = 15 (x in [14.75, 15.25]): contact while the ego centre s is
-    # in [12.5, 17.5]. Coasting reaches it at t = 1.3. Braking from 10 m/s with a stops at
-    # 50 / a after 10 / a s. Stopping before 12.5 m needs a > 4; with a slightly below 4 the
-    # stop comes after t = 2.5 beyond 12.5 m; a = 4 stops exactly at t = 2.5 (a grid step)
-    # at s = 25 - 4 * 2.5^2 / 2 = 12.5, touching. So a_req = 4 and BTN = 4 / 8 = 0.5.
+    # in [12.5, 17.5]. Coasting reaches it at t = 1.3. Braking starts one step ahead, at
+    # s(1) = 1 with v1 = 10 at t = 0.1, so the centre must stay short of 12.5 m: D = 11.5.
+    # At tau = t - 0.1 that takes 2 (10 tau - 11.5) / tau^2 while still rolling (rising up
+    # to tau = 2 D / v1 = 2.3, a grid step), then the stopping form v1^2 / (2 D) = 100 / 23.
     m = metrics(ego_straight(), _standing_pedestrian(15.0))
     assert m["ttc"] == pytest.approx(1.3)
-    assert m["btn"] == pytest.approx(0.5, abs=0.05 / 8)
+    assert m["btn"] == pytest.approx(100 / 23 / EGO.max_decel, rel=1e-12)
 
 
 def test_btn_contact_only_at_horizon_end():
-    # Pedestrian at x = 30: zone s in [27.5, 32.5], coasting enters at t = 2.8. Without
-    # stopping the last step t = 3 binds: 30 - a 3^2 / 2 < 27.5 -> a > 2.5 / 4.5; t = 2.8 and
-    # 2.9 need less. a_req = 0.556, BTN = 0.0694.
+    # Pedestrian at x = 30: zone s in [27.5, 32.5], D = 26.5 from s(1) = 1. The last step
+    # (tau = 2.9) binds, still rolling: 2 (29 - 26.5) / 2.9^2 = 0.595 m/s^2.
     m = metrics(ego_straight(), _standing_pedestrian(30.0))
-    assert m["btn"] == pytest.approx(2.5 / 4.5 / 8, abs=0.05 / 8)
+    assert m["btn"] == pytest.approx(5 / 2.9**2 / EGO.max_decel, rel=1e-12)
 
 
 def test_btn_cannot_brake_in_time():
-    # Pedestrian at x = 6: zone s in [3.5, 8.5]; stopping short needs 50 / a <= 3.5, i.e.
-    # a = 14.29 m/s^2 (it stops at t = 0.7, a grid step): BTN = 14.29 / 8 = 1.79 >= 1.
+    # Pedestrian at x = 6: zone s in [3.5, 8.5], D = 2.5 from s(1) = 1: stopping short needs
+    # 100 / 5 = 20 m/s^2, more than the ego's largest deceleration.
     m = metrics(ego_straight(), _standing_pedestrian(6.0))
-    assert m["btn"] == pytest.approx(50 / 3.5 / 8, abs=0.05 / 8)
+    assert m["btn"] == pytest.approx(20 / EGO.max_decel, rel=1e-12)
     assert m["btn"] >= 1.0
 
 
@@ -194,7 +193,7 @@ def test_btn_is_per_prediction_max():
         t=T,
     )
     table = evaluate(ego_straight(), both, EGO, ["btn"])
-    assert table.column("btn")[0] == pytest.approx(0.5, abs=0.05 / 8)
+    assert table.column("btn")[0] == pytest.approx(100 / 23 / EGO.max_decel, rel=1e-12)
     assert table.worst_of("btn")[0] == 0
 
 

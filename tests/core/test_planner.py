@@ -16,7 +16,7 @@ from occluscope.core.roads import arc, straight
 from occluscope.core.route import ReferencePath
 from occluscope.core.types import EgoParams, EgoState, PhantomPredictions, TrajectoryBatch
 
-EGO = EgoParams()  # 4.5 x 1.8 m, accel 3, decel 8, curvature 0.3, max speed 20
+EGO = EgoParams()  # 4.5 x 1.8 m, accel 3, decel 11.5, curvature 0.3, max speed 20
 R = 20.0
 
 
@@ -469,11 +469,15 @@ def test_emergency_stop_brakes_at_max_decel(line):
     fs = pl.frenet_state(line, EgoState(10.0, 0.4, 0.0, 10.0, 0.0))
     tr = pl.emergency_stop(line, fs, cfg, EGO)
     assert tr.n == 1 and tr.steps == cfg.steps
-    # 10 m/s at 8 m/s^2: stops after 1.25 s and 100 / 16 = 6.25 m.
-    np.testing.assert_allclose(tr.v[0, 5], 6.0, atol=1e-9)
-    np.testing.assert_allclose(tr.a[0, 1:12], -8.0, atol=1e-9)
-    np.testing.assert_allclose(tr.v[0, 13:], 0.0, atol=1e-9)
-    np.testing.assert_allclose(tr.x[0, -1], 16.25, atol=1e-9)
+    # 10 m/s at the largest deceleration: stops after 10 / dec s and 100 / (2 dec) m.
+    dec = EGO.max_decel
+    t_stop, t = 10.0 / dec, tr.t
+    assert 0.5 < t_stop < 2.0  # some steps brake, some stand
+    np.testing.assert_allclose(tr.v[0, 5], 10.0 - 0.5 * dec, atol=1e-9)
+    braking = (t >= 0.1) & (t + cfg.dt <= t_stop)
+    np.testing.assert_allclose(tr.a[0, braking], -dec, atol=1e-9)
+    np.testing.assert_allclose(tr.v[0, t >= t_stop + cfg.dt], 0.0, atol=1e-9)
+    np.testing.assert_allclose(tr.x[0, -1], 10.0 + 100.0 / (2 * dec), atol=1e-9)
     np.testing.assert_allclose(tr.y[0], 0.4, atol=1e-9)
 
 
