@@ -46,6 +46,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from . import _jit
 from .aligned import Aligned
 
 # m, added to the bounding-disc radii of the pruning tests so that rounding never rules out a
@@ -108,19 +109,24 @@ def required_deceleration(al: Aligned, contact: np.ndarray) -> np.ndarray:
 
 
 def solve(arr: BrakeArrays) -> np.ndarray:
-    """(R,) a_req of the pairs."""
-    return a_req_numpy(*(getattr(arr, f.name) for f in fields(arr)))
+    """(R,) a_req of the pairs: the compiled kernel, or its numpy twin when kernels are off."""
+    args = tuple(getattr(arr, f.name) for f in fields(arr))
+    return a_req_kernel(*args) if _jit.enabled() else a_req_numpy(*args)
 
 
 def brake_arrays(al: Aligned, contact: np.ndarray, rows: np.ndarray) -> BrakeArrays:
     """The batched arrays of the flat (n * P + p) pair indices rows (sorted); needs T >= 2."""
     p, steps = al.p, al.steps
     used, traj = np.unique(rows // p, return_inverse=True)
-    ex, ey, ec, es = al.ex[used], al.ey[used], al.ec[used], al.es[used]
+    if used.size == al.n:
+        ex, ey, ec, es = al.ex, al.ey, al.ec, al.es
+    else:
+        ex, ey, ec, es = al.ex[used], al.ey[used], al.ec[used], al.es[used]
     v1 = np.maximum(al.ev[used, 1], 0.0)
     m = used.size
     seg = np.empty((m, steps))
-    seg[:, :-1] = np.hypot(np.diff(ex, axis=1), np.diff(ey, axis=1))
+    dx, dy = np.diff(ex, axis=1), np.diff(ey, axis=1)
+    np.sqrt(dx * dx + dy * dy, out=seg[:, :-1])  # np.hypot is 5x slower here
     s = np.zeros((m, steps + 1))
     np.cumsum(seg[:, :-1], axis=1, out=s[:, 1:steps])
     seg[:, -1] = np.maximum(s[:, 1] + v1 * (al.t[-1] - al.t[1]) - s[:, steps - 1], 0.0)
@@ -130,12 +136,14 @@ def brake_arrays(al: Aligned, contact: np.ndarray, rows: np.ndarray) -> BrakeArr
     vx[:, :steps], vy[:, :steps] = ex, ey
     vx[:, steps] = ex[:, -1] + seg[:, -1] * ec[:, -1]
     vy[:, steps] = ey[:, -1] + seg[:, -1] * es[:, -1]
-    moving = seg > 0.0
-    safe = np.where(moving, seg, 1.0)
-    mdx = np.where(moving, np.diff(vx, axis=1) / safe, ec)
-    mdy = np.where(moving, np.diff(vy, axis=1) / safe, es)
-    # the extension's direction is the final heading exactly, not the rounded difference
-    mdx[:, -1], mdy[:, -1] = ec[:, -1], es[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mdx, mdy = np.diff(vx, axis=1) / seg, np.diff(vy, axis=1) / seg
+    # zero-length segments point along their heading; the extension along the final heading
+    # exactly, not along the rounded difference
+    still = seg == 0.0
+    still[:, -1] = True
+    if still.any():
+        mdx[still], mdy[still] = ec[still], es[still]
     c = np.ascontiguousarray
     return BrakeArrays(
         t=c(al.t, dtype=np.float64),
@@ -327,3 +335,136 @@ def a_req_numpy(
     value = _decel(dmin, v1[rn[ci]], tau[ck])
     np.maximum.at(best, ci, value)
     return np.maximum(out, best)
+
+
+# ------------------------------------------------------------------------ the kernel
+
+
+def _example() -> tuple:
+    """Small arrays of the kernel's types, to compile it."""
+    steps, m, p = 4, 1, 1
+    z = np.zeros
+    return (
+        np.arange(steps) * 0.1, z(m), z((m, steps + 1)), z((m, steps + 1)), z((m, steps + 1)),
+        z((m, steps)), np.ones((m, steps)), z((m, steps)), np.ones((m, steps)), z((m, steps)),
+        z((p, steps)), z((p, steps)), np.ones((p, steps)), z((p, steps)), np.ones(p),
+        np.ones(p), np.ones((p, steps), bool), z(1, np.int64), z(1, np.int64),
+        z((1, steps), bool), 1.0, 1.0,
+    )  # fmt: skip
+
+
+@_jit.jit(example=_example)
+def a_req_kernel(
+    t, v1, s, vx, vy, seg, mdx, mdy, hc, hs, px, py, pc, ps, pa, pb, step_ok, traj, pred,
+    contact, a, b,
+):  # fmt: skip
+    """(R,) a_req of the pairs; the same arithmetic as a_req_numpy, one pair at a time.
+
+    The touching steps' own points give a first a_req. Then per step the segments are
+    scanned in order of arc length: the first non-empty interval is the lowest contact, so
+    the scan stops there, at the reach, at the step's own contact point, or where a contact
+    could no longer require more than the a_req found so far (to rounding)."""
+    steps = t.shape[0]
+    out = np.zeros(traj.shape[0])
+    re = np.sqrt(a * a + b * b)
+    for r in range(traj.shape[0]):
+        if contact[r, 0] or contact[r, 1]:
+            out[r] = np.inf
+            continue
+        n, p = traj[r], pred[r]
+        s1, v = s[n, 1], v1[n]
+        rad = re + np.sqrt(pa[p] * pa[p] + pb[p] * pb[p]) + _MARGIN
+        rad2 = rad * rad
+        qa, qb = pa[p], pb[p]
+        best = 0.0
+        for k in range(2, steps):
+            if contact[r, k] and step_ok[p, k]:
+                best = max(best, _decel_scalar(s[n, k] - s1, v, t[k] - t[1]))
+        # late steps first: they tend to need the most, which lets the cut skip earlier ones
+        for k in range(steps - 1, 1, -1):
+            if not step_ok[p, k] or best == np.inf:
+                continue
+            tau = t[k] - t[1]
+            reach = v * tau
+            limit = s1 + reach
+            dmin = np.inf
+            if contact[r, k]:
+                dmin = s[n, k] - s1
+            # contact at D >= cut cannot require more than best
+            if best == 0.0:
+                cut = np.inf
+            elif best * tau >= v:
+                cut = v * v / (2.0 * best)
+            else:
+                cut = reach - 0.5 * best * tau * tau
+            qx, qy, fc, fs = px[p, k], py[p, k], pc[p, k], ps[p, k]
+            g = 0
+            while g < steps - 1:
+                g += 1
+                sg = s[n, g]
+                if not sg <= limit or sg - s1 >= min(dmin, cut):
+                    break
+                x0, y0, mx, my, sl = vx[n, g], vy[n, g], mdx[n, g], mdy[n, g], seg[n, g]
+                dx = qx - x0
+                dy = qy - y0
+                d2 = dx * dx + dy * dy
+                if d2 > rad2:
+                    # the path moves at most its arc length away from this vertex: segments
+                    # that end before sg + |d| - rad stay farther than rad from the phantom
+                    jump = sg + np.sqrt(d2) - rad
+                    if jump > limit or jump - s1 >= min(dmin, cut):
+                        break  # no contact short of jump, and none beyond it can count
+                    if s[n, g + 1] < jump:
+                        while g < steps - 1 and s[n, g + 2] < jump:
+                            g += 1
+                        continue
+                along = min(max(dx * mx + dy * my, 0.0), sl)
+                ddx = qx - (x0 + along * mx)
+                ddy = qy - (y0 + along * my)
+                if ddx * ddx + ddy * ddy > rad2:
+                    continue
+                gc, gs = hc[n, g], hs[n, g]
+                ct = abs(gc * fc + gs * fs)
+                st = abs(gc * fs - gs * fc)
+                lo, hi = _narrow(
+                    0.0, sl, dx * gc + dy * gs, mx * gc + my * gs, a + qa * ct + qb * st
+                )
+                lo, hi = _narrow(
+                    lo, hi, dy * gc - dx * gs, my * gc - mx * gs, b + qa * st + qb * ct
+                )
+                lo, hi = _narrow(lo, hi, dx * fc + dy * fs, mx * fc + my * fs, qa + a * ct + b * st)
+                lo, hi = _narrow(lo, hi, dy * fc - dx * fs, my * fc - mx * fs, qb + a * st + b * ct)
+                if lo <= hi:
+                    d = (sg + lo) - s1
+                    if d < dmin:
+                        dmin = d
+                    break
+            if dmin < np.inf:
+                best = max(best, _decel_scalar(dmin, v, tau))
+        out[r] = best
+    return out
+
+
+@_jit.jit()
+def _narrow(lo, hi, p0, q, r):
+    """_axis for one segment, the same arithmetic."""
+    if q > 0.0:
+        return max(lo, (p0 - r) / q), min(hi, (p0 + r) / q)
+    if q < 0.0:
+        return max(lo, (p0 + r) / q), min(hi, (p0 - r) / q)
+    if abs(p0) <= r:
+        return lo, hi
+    return lo, -np.inf
+
+
+@_jit.jit()
+def _decel_scalar(d, v1, tau):
+    """_decel for one value, the same arithmetic."""
+    reach = v1 * tau
+    if d <= 0.0:
+        return np.inf
+    if d >= reach:
+        return 0.0
+    if d >= 0.5 * reach:
+        return 2.0 * (reach - d) / (tau * tau)
+    return v1 * v1 / (2.0 * d)
