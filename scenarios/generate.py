@@ -195,7 +195,7 @@ SPECS: dict[str, Spec] = {
         45.0, 7.6, 20.0, hidden_speed=3.0, hidden_time=8.4, hidden_delay=7.32
     ),
     "parked-cars-pedestrian": Spec(
-        10.0, 8.0, 20.0, hidden_speed=3.0, hidden_time=4.95, hidden_delay=3.78
+        10.0, 8.0, 20.0, hidden_speed=3.0, hidden_time=4.8, hidden_delay=3.63
     ),
 }
 

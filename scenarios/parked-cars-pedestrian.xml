@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="parked-cars-pedestrian" date="2026-12-18">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="parked-cars-pedestrian" date="2026-12-14">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -2320,7 +2320,7 @@
       <position>
         <point>
           <x>52.5</x>
-          <y>-3.5100000000</y>
+          <y>-3.51</y>
         </point>
       </position>
       <orientation>
@@ -2347,7 +2347,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2367,7 +2367,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2387,7 +2387,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2407,7 +2407,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2427,7 +2427,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2447,7 +2447,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2467,7 +2467,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2487,7 +2487,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2507,7 +2507,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2527,7 +2527,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2547,7 +2547,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2567,7 +2567,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2587,7 +2587,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2607,7 +2607,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2627,7 +2627,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2647,7 +2647,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2667,7 +2667,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2687,7 +2687,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2707,7 +2707,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2727,7 +2727,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2747,7 +2747,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2767,7 +2767,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2787,7 +2787,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2807,7 +2807,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2827,7 +2827,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2847,7 +2847,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2867,7 +2867,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2887,7 +2887,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2907,7 +2907,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2927,7 +2927,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2947,7 +2947,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2967,7 +2967,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -2987,7 +2987,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -3007,7 +3007,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -3027,7 +3027,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -3047,7 +3047,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.51</y>
           </point>
         </position>
         <velocity>
@@ -3057,7 +3057,7 @@
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>15.0</exact>
         </acceleration>
       </state>
       <state>
@@ -3067,11 +3067,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.5100000000</y>
+            <y>-3.36</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>3.0</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3087,7 +3087,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.3600000000</y>
+            <y>-3.0599999999</y>
           </point>
         </position>
         <velocity>
@@ -3097,7 +3097,7 @@
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>15.0</exact>
+          <exact>0.0</exact>
         </acceleration>
       </state>
       <state>
@@ -3107,7 +3107,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.0600000000</y>
+            <y>-2.76</y>
           </point>
         </position>
         <velocity>
@@ -3127,7 +3127,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.7600000000</y>
+            <y>-2.4599999999</y>
           </point>
         </position>
         <velocity>
@@ -3147,7 +3147,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.4600000000</y>
+            <y>-2.1599999999</y>
           </point>
         </position>
         <velocity>
@@ -3167,7 +3167,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.1600000000</y>
+            <y>-1.8599999999</y>
           </point>
         </position>
         <velocity>
@@ -3187,7 +3187,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.8600000000</y>
+            <y>-1.5599999999</y>
           </point>
         </position>
         <velocity>
@@ -3207,7 +3207,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.5600000000</y>
+            <y>-1.2599999999</y>
           </point>
         </position>
         <velocity>
@@ -3227,7 +3227,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.2600000000</y>
+            <y>-0.9599999999</y>
           </point>
         </position>
         <velocity>
@@ -3247,7 +3247,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.9600000000</y>
+            <y>-0.6599999999</y>
           </point>
         </position>
         <velocity>
@@ -3267,7 +3267,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.6600000000</y>
+            <y>-0.3599999999</y>
           </point>
         </position>
         <velocity>
@@ -3287,7 +3287,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.3600000000</y>
+            <y>-0.0599999999</y>
           </point>
         </position>
         <velocity>
@@ -3307,7 +3307,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.0600000000</y>
+            <y>0.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -3327,7 +3327,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.2399999999</y>
+            <y>0.54</y>
           </point>
         </position>
         <velocity>
@@ -3347,7 +3347,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.5399999999</y>
+            <y>0.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -3367,7 +3367,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.8399999999</y>
+            <y>1.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -3387,7 +3387,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.1399999999</y>
+            <y>1.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -3407,7 +3407,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.4399999999</y>
+            <y>1.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -3427,7 +3427,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.7399999999</y>
+            <y>2.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -3447,7 +3447,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.0399999999</y>
+            <y>2.3399999999</y>
           </point>
         </position>
         <velocity>
@@ -3467,7 +3467,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.3399999999</y>
+            <y>2.6399999999</y>
           </point>
         </position>
         <velocity>
@@ -3487,7 +3487,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.6399999999</y>
+            <y>2.9399999999</y>
           </point>
         </position>
         <velocity>
@@ -3507,7 +3507,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.9399999999</y>
+            <y>3.2399999999</y>
           </point>
         </position>
         <velocity>
@@ -3527,7 +3527,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.2399999999</y>
+            <y>3.5399999999</y>
           </point>
         </position>
         <velocity>
@@ -3547,7 +3547,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.5399999999</y>
+            <y>3.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -3567,7 +3567,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.8399999999</y>
+            <y>4.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -3587,7 +3587,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.1399999999</y>
+            <y>4.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -3607,7 +3607,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.4399999999</y>
+            <y>4.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -3627,7 +3627,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.7399999999</y>
+            <y>5.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -3647,7 +3647,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.0399999999</y>
+            <y>5.34</y>
           </point>
         </position>
         <velocity>
@@ -3667,7 +3667,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.3399999999</y>
+            <y>5.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -3687,7 +3687,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.6399999999</y>
+            <y>5.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -3707,7 +3707,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.9399999999</y>
+            <y>6.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -3727,7 +3727,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.24</y>
+            <y>6.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -3747,7 +3747,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.5400000000</y>
+            <y>6.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -3767,7 +3767,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.8400000000</y>
+            <y>7.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -3787,7 +3787,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.1400000000</y>
+            <y>7.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -3807,7 +3807,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.4400000000</y>
+            <y>7.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -3827,7 +3827,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.7400000000</y>
+            <y>8.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -3847,7 +3847,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.0400000000</y>
+            <y>8.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -3867,7 +3867,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.3400000000</y>
+            <y>8.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -3887,7 +3887,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.6400000000</y>
+            <y>8.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -3907,7 +3907,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.9400000000</y>
+            <y>9.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -3927,7 +3927,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.2400000000</y>
+            <y>9.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -3947,7 +3947,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.5400000000</y>
+            <y>9.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -3967,7 +3967,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.8400000000</y>
+            <y>10.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -3987,7 +3987,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.1400000000</y>
+            <y>10.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -4007,7 +4007,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.4400000000</y>
+            <y>10.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -4027,7 +4027,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.7400000000</y>
+            <y>11.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -4047,7 +4047,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.0400000000</y>
+            <y>11.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -4067,7 +4067,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.3400000000</y>
+            <y>11.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4087,7 +4087,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.6400000000</y>
+            <y>11.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4107,7 +4107,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.9400000000</y>
+            <y>12.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4127,7 +4127,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.2400000000</y>
+            <y>12.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4147,7 +4147,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.5400000000</y>
+            <y>12.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -4167,7 +4167,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.8400000000</y>
+            <y>13.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -4187,7 +4187,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.1400000000</y>
+            <y>13.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -4207,7 +4207,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.4400000000</y>
+            <y>13.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -4227,7 +4227,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.7400000000</y>
+            <y>14.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -4247,7 +4247,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.0400000000</y>
+            <y>14.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -4267,7 +4267,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.3400000000</y>
+            <y>14.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4287,7 +4287,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.6400000000</y>
+            <y>14.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4307,7 +4307,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.9400000000</y>
+            <y>15.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4327,7 +4327,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.2400000000</y>
+            <y>15.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4347,7 +4347,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.5400000000</y>
+            <y>15.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -4367,7 +4367,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.8400000000</y>
+            <y>16.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -4387,7 +4387,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.1400000000</y>
+            <y>16.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -4407,7 +4407,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.4400000000</y>
+            <y>16.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -4427,7 +4427,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.7400000000</y>
+            <y>17.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -4447,7 +4447,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.0400000000</y>
+            <y>17.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -4467,7 +4467,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.3400000000</y>
+            <y>17.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4487,7 +4487,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.6400000000</y>
+            <y>17.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4507,7 +4507,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.9400000000</y>
+            <y>18.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4527,7 +4527,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.2400000000</y>
+            <y>18.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4547,7 +4547,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.5400000000</y>
+            <y>18.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -4567,7 +4567,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.8400000000</y>
+            <y>19.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -4587,7 +4587,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.1400000000</y>
+            <y>19.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -4607,7 +4607,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.4400000000</y>
+            <y>19.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -4627,7 +4627,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.7400000000</y>
+            <y>20.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -4647,7 +4647,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.0400000000</y>
+            <y>20.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -4667,7 +4667,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.3400000000</y>
+            <y>20.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4687,7 +4687,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.6400000000</y>
+            <y>20.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4707,7 +4707,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.9400000000</y>
+            <y>21.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4727,7 +4727,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.2400000000</y>
+            <y>21.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4747,7 +4747,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.5400000000</y>
+            <y>21.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -4767,7 +4767,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.8400000000</y>
+            <y>22.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -4787,7 +4787,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.1400000000</y>
+            <y>22.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -4807,7 +4807,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.4400000000</y>
+            <y>22.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -4827,7 +4827,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.7400000000</y>
+            <y>23.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -4847,7 +4847,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.0400000000</y>
+            <y>23.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -4867,7 +4867,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.3400000000</y>
+            <y>23.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4887,7 +4887,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.6400000000</y>
+            <y>23.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4907,7 +4907,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.9400000000</y>
+            <y>24.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4927,7 +4927,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.2400000000</y>
+            <y>24.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4947,7 +4947,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.5400000000</y>
+            <y>24.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -4967,7 +4967,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.8400000000</y>
+            <y>25.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -4987,7 +4987,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.1400000000</y>
+            <y>25.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -5007,7 +5007,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.4400000000</y>
+            <y>25.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -5027,7 +5027,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.7400000000</y>
+            <y>26.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -5047,7 +5047,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.0400000000</y>
+            <y>26.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -5067,7 +5067,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.3400000000</y>
+            <y>26.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -5087,7 +5087,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.6400000000</y>
+            <y>26.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -5107,7 +5107,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.9400000000</y>
+            <y>27.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -5127,7 +5127,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.2400000000</y>
+            <y>27.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -5147,7 +5147,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.5400000000</y>
+            <y>27.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -5167,7 +5167,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.8400000000</y>
+            <y>28.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -5187,7 +5187,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.1400000000</y>
+            <y>28.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -5207,7 +5207,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.4400000000</y>
+            <y>28.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -5227,7 +5227,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.7400000000</y>
+            <y>29.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -5247,7 +5247,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.0400000000</y>
+            <y>29.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -5267,7 +5267,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.3400000000</y>
+            <y>29.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -5287,7 +5287,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.6400000000</y>
+            <y>29.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -5307,7 +5307,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.9400000000</y>
+            <y>30.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -5327,7 +5327,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.2400000000</y>
+            <y>30.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -5347,7 +5347,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.5400000000</y>
+            <y>30.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -5367,7 +5367,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.8400000000</y>
+            <y>31.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -5387,7 +5387,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.1400000000</y>
+            <y>31.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -5407,7 +5407,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.4400000000</y>
+            <y>31.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -5427,7 +5427,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.7400000000</y>
+            <y>32.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -5447,7 +5447,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.0400000000</y>
+            <y>32.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -5467,7 +5467,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.3400000000</y>
+            <y>32.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -5487,7 +5487,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.6400000000</y>
+            <y>32.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -5507,7 +5507,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.9400000000</y>
+            <y>33.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -5527,7 +5527,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.2400000000</y>
+            <y>33.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -5547,7 +5547,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.5400000000</y>
+            <y>33.84</y>
           </point>
         </position>
         <velocity>
@@ -5567,7 +5567,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.84</y>
+            <y>34.14</y>
           </point>
         </position>
         <velocity>
@@ -5587,7 +5587,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.14</y>
+            <y>34.44</y>
           </point>
         </position>
         <velocity>
@@ -5607,7 +5607,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.44</y>
+            <y>34.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -5627,7 +5627,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.7399999999</y>
+            <y>35.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -5647,7 +5647,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.0399999999</y>
+            <y>35.3399999999</y>
           </point>
         </position>
         <velocity>
@@ -5667,7 +5667,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.3399999999</y>
+            <y>35.6399999999</y>
           </point>
         </position>
         <velocity>
@@ -5687,7 +5687,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.6399999999</y>
+            <y>35.9399999999</y>
           </point>
         </position>
         <velocity>
@@ -5707,7 +5707,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.9399999999</y>
+            <y>36.2399999999</y>
           </point>
         </position>
         <velocity>
@@ -5727,7 +5727,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.2399999999</y>
+            <y>36.5399999999</y>
           </point>
         </position>
         <velocity>
@@ -5747,7 +5747,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.5399999999</y>
+            <y>36.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -5767,7 +5767,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.8399999999</y>
+            <y>37.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -5787,7 +5787,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.1399999999</y>
+            <y>37.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -5807,7 +5807,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.4399999999</y>
+            <y>37.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -5827,7 +5827,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.7399999999</y>
+            <y>38.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -5847,7 +5847,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.0399999999</y>
+            <y>38.3399999999</y>
           </point>
         </position>
         <velocity>
@@ -5867,7 +5867,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.3399999999</y>
+            <y>38.6399999999</y>
           </point>
         </position>
         <velocity>
@@ -5887,7 +5887,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.6399999999</y>
+            <y>38.9399999999</y>
           </point>
         </position>
         <velocity>
@@ -5907,7 +5907,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.9399999999</y>
+            <y>39.2399999999</y>
           </point>
         </position>
         <velocity>
@@ -5927,7 +5927,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.2399999999</y>
+            <y>39.5399999999</y>
           </point>
         </position>
         <velocity>
@@ -5947,7 +5947,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.5399999999</y>
+            <y>39.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -5967,7 +5967,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.8399999999</y>
+            <y>40.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -5987,7 +5987,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.1399999999</y>
+            <y>40.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -6007,7 +6007,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.4399999999</y>
+            <y>40.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -6027,7 +6027,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.7399999999</y>
+            <y>41.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -6047,7 +6047,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.0399999999</y>
+            <y>41.3399999999</y>
           </point>
         </position>
         <velocity>
@@ -6067,7 +6067,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.3399999999</y>
+            <y>41.6399999999</y>
           </point>
         </position>
         <velocity>
@@ -6087,7 +6087,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.6399999999</y>
+            <y>41.9399999999</y>
           </point>
         </position>
         <velocity>
@@ -6107,7 +6107,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.9399999999</y>
+            <y>42.2399999999</y>
           </point>
         </position>
         <velocity>
@@ -6127,7 +6127,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.2399999999</y>
+            <y>42.5399999999</y>
           </point>
         </position>
         <velocity>
@@ -6147,7 +6147,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.5399999999</y>
+            <y>42.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -6167,7 +6167,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.8399999999</y>
+            <y>43.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -6187,7 +6187,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.1399999999</y>
+            <y>43.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -6207,7 +6207,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.4399999999</y>
+            <y>43.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -6227,7 +6227,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.7399999999</y>
+            <y>44.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -6247,7 +6247,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.0399999999</y>
+            <y>44.3399999999</y>
           </point>
         </position>
         <velocity>
@@ -6267,7 +6267,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.3399999999</y>
+            <y>44.6399999999</y>
           </point>
         </position>
         <velocity>
@@ -6287,7 +6287,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.6399999999</y>
+            <y>44.9399999999</y>
           </point>
         </position>
         <velocity>
@@ -6307,7 +6307,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.9399999999</y>
+            <y>45.2399999999</y>
           </point>
         </position>
         <velocity>
@@ -6327,7 +6327,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>45.2399999999</y>
+            <y>45.5399999999</y>
           </point>
         </position>
         <velocity>

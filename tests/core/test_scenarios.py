@@ -57,8 +57,7 @@ def test_the_baseline_collides_with_the_hidden_road_user(name: str) -> None:
         ("left-turn-truck", {"dce": 1.0}),
         ("right-turn-pedestrian", {"dce": 2.0}),
         ("right-turn-pedestrian", {"risk": 1e-4}),
-        # no btn limit here: btn is 0 for candidates that never touch a phantom's nominal
-        # footprint, and the pedestrian phantom behind the turn touches only a few of them
+        ("right-turn-pedestrian", {"btn": 0.05}),
         ("parked-cars-pedestrian", {"harm": 0.3}),
         ("parked-cars-pedestrian", {"btn": 0.1}),
     ],
@@ -83,6 +82,7 @@ def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_
         ("left-turn-truck", {"btn": 0.1}),
         ("right-turn-pedestrian", {"dce": 2.0}),
         ("right-turn-pedestrian", {"risk": 1e-4}),
+        ("right-turn-pedestrian", {"btn": 0.05}),
         ("parked-cars-pedestrian", {"harm": 0.3}),
     ],
 )
