@@ -92,7 +92,12 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
 
     s = sub.add_parser("sweep", help="baseline plus threshold settings, in parallel, as a table")
-    s.add_argument("scenario", nargs="+", metavar="SCENARIO")
+    s.add_argument(
+        "scenario",
+        nargs="+",
+        metavar="SCENARIO_OR_DIR",
+        help="bundled names, CommonRoad files, or folders (every *.xml in them)",
+    )
     s.add_argument(
         "--threshold",
         "-t",

@@ -4,15 +4,28 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from occluscope.core import report
 from occluscope.core.assess import ThresholdError, Thresholds
-from occluscope.core.simulation import Run, SimConfig, SimulationError, prepare, simulate
+from occluscope.core.conflict import AT_FAULT
+from occluscope.core.simulation import Run, SimConfig, SimulationError, simulate
 
-from .common import Progress, UserError, atomic_write_text, check_writable, load_scenario
+from .common import (
+    Progress,
+    UserError,
+    atomic_write_text,
+    check_writable,
+    load_scenario,
+    scenario_folder,
+    scenario_path,
+)
 
 
 def parse_thresholds(items: list[str] | None) -> Thresholds:
@@ -115,6 +128,24 @@ class Setting:
         return "_".join(f"{k}{v:g}" for k, v in self.thresholds.items()) or "baseline"
 
 
+def expand_scenarios(items: list[str], scenario_dir: str | None = None) -> list[str]:
+    """Scenario arguments with folders expanded to the CommonRoad files in them (`*.xml`,
+    sorted); bundled names and files stay as given. A folder without XML files, or an
+    argument that is neither, is a UserError."""
+    out: list[str] = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            files = sorted(str(f) for f in p.glob("*.xml") if f.is_file())
+            if not files:
+                raise UserError(f"{item}: folder holds no CommonRoad *.xml files")
+            out.extend(files)
+        else:
+            scenario_path(item, scenario_dir)  # a clear error for a name that is nothing
+            out.append(item)
+    return list(dict.fromkeys(out))
+
+
 def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Setting]:
     """The baseline plus one run per threshold value, for every scenario."""
     per_metric: list[tuple[str, float]] = []
@@ -138,10 +169,33 @@ def _run_one(
     max_time: float | None,
     rec_dir: str | None,
     record_all: bool,
+    keep_overlapping: bool = False,
 ) -> dict:
+    """One run of a sweep as a row; any failure (a bad file, a route that cannot be
+    planned, a bug) becomes a row with its one-line error instead of ending the sweep."""
+    base = {"scenario": setting.scenario, "setting": setting.label}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        try:
+            row = _simulate_row(
+                setting, scenario_dir, max_time, rec_dir, record_all, keep_overlapping
+            )
+        except UserError as e:
+            row = {**base, "error": str(e)}
+        except Exception as e:  # noqa: BLE001 - one bad file never ends a sweep
+            msg = " ".join(str(e).split())[:300]
+            row = {**base, "error": f"internal error: {type(e).__name__}: {msg}"}
+    notes = list(dict.fromkeys(" ".join(str(w.message).split()) for w in caught))
+    if notes:
+        row["warnings"] = notes
+    return row
+
+
+def _simulate_row(setting, scenario_dir, max_time, rec_dir, record_all, keep_overlapping) -> dict:
     world = load_scenario(setting.scenario, scenario_dir)
     thresholds = Thresholds.from_mapping(setting.thresholds)
-    cfg = SimConfig(thresholds=thresholds, max_time=max_time)
+    cfg = SimConfig(thresholds=thresholds, max_time=max_time, keep_overlapping=keep_overlapping)
     try:
         run = simulate(world, cfg)
     except SimulationError as e:
@@ -171,15 +225,36 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _short(scenario: str) -> str:
+    """A file's stem, a bundled name as it is."""
+    return Path(scenario).stem if scenario.endswith(".xml") else scenario
+
+
 def format_table(rows: list[dict]) -> str:
-    head = ("scenario", "setting", "min v [m/s]", "collision", "goal reached", "time to goal [s]")
+    head = (
+        "scenario",
+        "setting",
+        "outcome",
+        "min v [m/s]",
+        "collision",
+        "goal reached",
+        "time to goal [s]",
+    )
     body = []
     for r in rows:
+        name = (
+            Path(str(r["scenario"])).stem if str(r["scenario"]).endswith(".xml") else r["scenario"]
+        )
+        if "error" in r:
+            body.append((name, r["setting"], "error", "-", "-", "-", "-"))
+            continue
         ttg = r["time_to_goal"]
+        outcome = r["outcome"] + (f" ({r['collision_kind']})" if r.get("collision_kind") else "")
         body.append(
             (
-                str(r["scenario"]),
+                name,
                 r["setting"],
+                outcome,
                 f"{r['min_velocity']:.3f}",
                 "yes" if r["collision"] else "no",
                 "yes" if r["goal_reached"] else "no",
@@ -192,11 +267,60 @@ def format_table(rows: list[dict]) -> str:
     fmt = "  ".join(f"{{:{w}}}" for w in widths)
     lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
     lines += [fmt.format(*b) for b in body]
+    errors = [r for r in rows if "error" in r]
+    if errors:
+        lines.append("")
+        lines += [f"error: {r['error']}" for r in errors]
+    return "\n".join(lines)
+
+
+def summarize(rows: list[dict], slowest: int = 5) -> dict:
+    """Counts by outcome and by collision kind, at-fault collisions, the median step
+    time over the runs (ms) and the slowest files, per setting."""
+    out: dict[str, dict] = {}
+    for label in dict.fromkeys(r["setting"] for r in rows):
+        rs = [r for r in rows if r["setting"] == label]
+        ok = [r for r in rs if "error" not in r]
+        outcomes = Counter(r["outcome"] for r in ok)
+        outcomes["error"] = len(rs) - len(ok)
+        kinds = Counter(r["collision_kind"] for r in ok if r.get("collision_kind"))
+        steps = [r["step_ms"] for r in ok if r.get("step_ms") is not None]
+        slow = sorted((r for r in ok if r.get("step_ms") is not None), key=lambda r: -r["step_ms"])
+        out[label] = {
+            "runs": len(rs),
+            "outcomes": {k: v for k, v in outcomes.items() if v},
+            "collision_kinds": dict(kinds),
+            "at_fault": sum(kinds[k] for k in AT_FAULT),
+            "goal_reached_share": round(outcomes["goal_reached"] / max(len(rs), 1), 4),
+            "median_step_ms": round(float(np.median(steps)), 3) if steps else None,
+            "slowest": [
+                {"scenario": r["scenario"], "step_ms": r["step_ms"]} for r in slow[:slowest]
+            ],
+        }
+    return out
+
+
+def format_summary(summary: dict) -> str:
+    lines = []
+    for label, s in summary.items():
+        outc = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+        kinds = ", ".join(f"{k} {v}" for k, v in sorted(s["collision_kinds"].items())) or "none"
+        step = f"{s['median_step_ms']:.2f} ms" if s["median_step_ms"] is not None else "-"
+        lines.append(f"{label}: {s['runs']} runs: {outc}")
+        lines.append(f"  collision kinds: {kinds} (ego at fault: {s['at_fault']})")
+        lines.append(
+            f"  median step {step}; slowest: "
+            + ", ".join(
+                f"{_short(str(r['scenario']))} {r['step_ms']:.1f} ms" for r in s["slowest"][:3]
+            )
+        )
     return "\n".join(lines)
 
 
 def cmd_sweep(args) -> int:
-    settings = sweep_settings(args.scenario, args.threshold)
+    scenario_folder(args.scenario_dir)
+    names = expand_scenarios(args.scenario, args.scenario_dir)
+    settings = sweep_settings(names, args.threshold)
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
     if args.recordings:
         rd = Path(args.recordings)
@@ -205,22 +329,20 @@ def cmd_sweep(args) -> int:
         rd.mkdir(parents=True, exist_ok=True)
         if not os.access(rd, os.W_OK):
             raise UserError(f"recordings folder {rd}: not writable")
-    for sc in dict.fromkeys(args.scenario):  # fail fast on a bad scenario or route
-        world = load_scenario(sc, args.scenario_dir)
-        try:
-            prepare(world, SimConfig(max_time=args.max_time))
-        except SimulationError as e:
-            raise UserError(simulation_error(sc, world, e)) from e
     jobs = args.jobs or min(len(settings), os.cpu_count() or 1)
-    if jobs < 1:
-        raise UserError(f"--jobs must be at least 1, got {jobs}")
     rows: list[dict | None] = [None] * len(settings)
     bar = Progress(len(settings), "sweep")
-    work = (args.scenario_dir, args.max_time, args.recordings, args.record_all)
+    work = (
+        args.scenario_dir,
+        args.max_time,
+        args.recordings,
+        args.record_all,
+        args.keep_overlapping,
+    )
     if jobs == 1:
         for i, s in enumerate(settings):
             rows[i] = _run_one(s, *work)
-            bar.advance(note=f"{s.scenario} {s.label}")
+            bar.advance(note=f"{Path(s.scenario).stem} {s.label}")
     else:
         ex = ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
         try:
@@ -228,9 +350,9 @@ def cmd_sweep(args) -> int:
             for fut in as_completed(futs):
                 i = futs[fut]
                 rows[i] = fut.result()
-                bar.advance(note=f"{settings[i].scenario} {settings[i].label}")
+                bar.advance(note=f"{Path(settings[i].scenario).stem} {settings[i].label}")
         except BaseException:
-            # Ctrl-C or a failed run: stop the other runs now instead of waiting for them.
+            # Ctrl-C: stop the other runs now instead of waiting for them.
             for proc in list((getattr(ex, "_processes", None) or {}).values()):
                 proc.terminate()
             ex.shutdown(wait=True, cancel_futures=True)
@@ -239,8 +361,11 @@ def cmd_sweep(args) -> int:
     bar.close()
     done = [r for r in rows if r is not None]
     print(format_table(done))
+    summary = summarize(done)
+    print()
+    print(format_summary(summary))
     if json_path:
-        atomic_write_text(json_path, json.dumps({"runs": done}, indent=1))
+        atomic_write_text(json_path, json.dumps({"runs": done, "summary": summary}, indent=1))
         print(f"json: {json_path}")
     return 0
 

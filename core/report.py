@@ -112,4 +112,7 @@ def brief(run: Run) -> dict[str, Any]:
         "goal_reached": run.goal_reached,
         "min_velocity": _num(run.min_velocity),
         "time_to_goal": _num(run.time_to_goal),
+        "steps": len(run.frames),
+        "step_ms": _num(np.median([f.timings["step"] for f in run.frames])) if run.frames else None,
+        "dropped_obstacles": list(run.dropped_obstacles),
     }

@@ -94,10 +94,11 @@ def test_run_writes_the_documented_json(tmp_path: Path) -> None:
 
 def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> None:
     out = tmp_path / "run.json"
-    r = cli("run", "parked-cars-pedestrian", "--no-occlusion", "--json", str(out))
+    r = cli("run", "left-turn-cyclist", "--no-occlusion", "--json", str(out))
     assert r.returncode == 1
     doc = json.loads(out.read_text())
     assert doc["collision"] is True and doc["collision_with"] == 201
+    assert doc["collision_kind"] in ("ego_moving", "ego_stopped_in_conflict_zone")
     assert doc["occlusion"] is False
     assert doc["per_step"][-1]["chosen_metrics"] == {}
 
@@ -158,3 +159,28 @@ def test_readme_metric_table_is_what_the_metrics_declare() -> None:
         [sys.executable, "-m", "occluscope.app.cli", "metrics"], capture_output=True, text=True
     )
     assert out.returncode == 0 and out.stdout.strip() == metric_table()
+
+
+def test_sweep_of_a_folder_summarizes_outcomes(tmp_path: Path) -> None:
+    """A folder is every *.xml in it; a bad file is a row with its error; the summary
+    counts outcomes and collision kinds and names the slowest files."""
+    folder = tmp_path / "files"
+    folder.mkdir()
+    for name in ("left-turn-cyclist", "right-turn-pedestrian-clear"):
+        (folder / f"{name}.xml").write_bytes(scenarios.path_of(name).read_bytes())
+    (folder / "broken.xml").write_text("<commonRoad")
+    (folder / "notes.txt").write_text("not a scenario")
+    out = tmp_path / "sweep.json"
+    r = cli("sweep", str(folder), "--max-time", "2", "-j", "2", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc["runs"]) == 3  # the three XML files, baseline only
+    assert sum("error" in x for x in doc["runs"]) == 1
+    s = doc["summary"]["baseline"]
+    assert s["runs"] == 3 and s["outcomes"]["error"] == 1 and sum(s["outcomes"].values()) == 3
+    assert s["median_step_ms"] > 0 and len(s["slowest"]) == 2
+    assert "collision kinds:" in r.stdout and "median step" in r.stdout
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = cli("sweep", str(empty))
+    assert r.returncode == 2 and "holds no CommonRoad *.xml files" in r.stderr

@@ -209,7 +209,6 @@ BAD_FILES = {
     "svg": ["not a CommonRoad scenario"],
     "no-problem": ["no planning problem"],
     "no-lanelets": ["no lanelets"],
-    "unreachable": ["goal cannot be reached", "lanelet graph"],
     "zero-length": ["Obstacle 101", "zero or negative size"],
     "neg-width": ["Obstacle 101", "zero or negative size"],
     "nan-lanelet": ["NaN or infinite", "lanelet"],
@@ -228,13 +227,30 @@ def test_bad_file_is_one_line_error(files, name):
     assert r.stdout == ""
 
 
-def test_bad_file_in_sweep_and_serve(files):
-    one_line_error(cli("sweep", files["base"], files["truncated"]), str(files["truncated"]))
-    one_line_error(
-        cli("sweep", files["unreachable"], "--max-time", "1"),
-        str(files["unreachable"]),
-        "cannot be reached",
-    )
+def test_unreachable_goal_drives_on_with_a_one_line_warning(files):
+    """No route reaches the goal: the run goes straight ahead (and can only end at its time
+    limit), saying so in one line, instead of refusing the file."""
+    r = cli("run", files["unreachable"], "--max-time", "1")
+    assert r.returncode == 0 and "Traceback" not in r.stderr
+    warn = [ln for ln in r.stderr.splitlines() if "cannot be reached" in ln]
+    assert len(warn) == 1 and warn[0].startswith("occluscope: warning:")
+    assert "lanelet graph" in warn[0] and "straight ahead" in warn[0]
+    assert "outcome      time_limit" in r.stdout
+
+
+def test_bad_file_in_sweep_and_serve(files, tmp_path):
+    """A sweep survives a bad file: it becomes a row with its one-line error, the other
+    files run; serve refuses the file named on its command line before listening."""
+    out = tmp_path / "sweep.json"
+    r = cli("sweep", files["base"], files["truncated"], "--max-time", "1", "--json", str(out))
+    assert r.returncode == 0 and "Traceback" not in r.stderr + r.stdout
+    errors = [ln for ln in r.stdout.splitlines() if ln.startswith("error: ")]
+    assert errors and all(str(files["truncated"]) in ln for ln in errors)
+    assert "truncated or malformed XML" in errors[0]
+    runs = json.loads(out.read_text())["runs"]
+    bad = [x for x in runs if x["scenario"] == str(files["truncated"])]
+    assert bad and all("error" in x for x in bad)
+    assert all("outcome" in x for x in runs if x["scenario"] == str(files["base"]))
     # serve checks the file named on the command line before it starts listening
     one_line_error(cli("serve", files["empty"], "--port", "0", timeout=30), "file is empty")
 
