@@ -22,6 +22,8 @@ from .world import Goal, RoadMap
 
 SPEED_TOL = 1e-6  # m/s: a goal velocity interval is closed, up to rounding
 COMFORT_DECEL = 2.0  # m/s^2: how gently the planner adjusts its speed for the goal
+TIME_MARGIN = 0.1  # s: how far inside the goal's time window the planner aims to be
+SUBSTEPS = 8  # poses checked along each loop step, so that a fast ego cannot skip a goal
 
 
 def goal_reached(goal: Goal, road: RoadMap, ego: EgoState, lanelet_ids: set[int]) -> bool:
@@ -40,6 +42,26 @@ def goal_reached(goal: Goal, road: RoadMap, ego: EgoState, lanelet_ids: set[int]
     if lanelet_ids:
         return any(road.lanelets[i].polygon.contains(pt) for i in lanelet_ids)
     return goal.time is not None or goal.velocity is not None
+
+
+def goal_reached_between(
+    goal: Goal, road: RoadMap, a: EgoState, b: EgoState, lanelet_ids: set[int]
+) -> bool:
+    """The goal is reached at some moment of the step from state a to state b (positions,
+    time and speed interpolated linearly): a goal region shorter than one step's travel
+    cannot be jumped over."""
+    for f in np.linspace(1.0 / SUBSTEPS, 1.0, SUBSTEPS):
+        mid = EgoState(
+            a.x + f * (b.x - a.x),
+            a.y + f * (b.y - a.y),
+            b.heading,
+            a.v + f * (b.v - a.v),
+            b.a,
+            a.time + f * (b.time - a.time),
+        )
+        if goal_reached(goal, road, mid, lanelet_ids):
+            return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -62,11 +84,13 @@ class GoalTarget:
             s_range = (float(np.min(s)), float(np.max(s)))
         return GoalTarget(s_range, goal.time, goal.velocity)
 
-    def speed(self, s: float, t: float, v: float, cruise: float) -> float:
-        """The speed to aim for at arc length s and time t (ego speed v): cruise, unless
-        that reaches the goal region before its time window opens (then slower, so as to
-        enter it a quarter into the window), and the goal velocity once it is time to
-        adjust to it (within the distance a comfortable change of speed takes)."""
+    def speed(self, s: float, t: float, v: float, cruise: float, top: float) -> float:
+        """The speed to aim for at arc length s and time t (ego speed v): `cruise`, unless
+        at cruise the ego would pass the whole goal region before its time window opens
+        (then slower, so as to be in its middle a quarter into the window) or reach it
+        only after the window closes (then faster, up to `top`); and the goal velocity
+        once it is time to adjust to it (within the distance a comfortable change of
+        speed takes)."""
         target = cruise
         if self.s_range is None:
             if self.velocity is not None and self.time is not None and t >= self.time[0] - 3.0:
@@ -74,13 +98,15 @@ class GoalTarget:
             return target
         s_in, s_out = self.s_range
         ahead = s_in - s
-        if self.time is not None and t < self.time[0]:
+        if self.time is not None and s < s_out:
             lo, hi = self.time
-            t_in = lo + 0.25 * (hi - lo)  # aim to be there a quarter into the window
-            if ahead > 0.0 and t + ahead / max(cruise, 1e-3) < lo:  # cruising: too early
-                target = min(cruise, ahead / max(t_in - t, 1e-3))
-            elif ahead <= 0.0 and s < s_out:  # inside already: stay inside until it opens
-                target = min(cruise, 0.5 * (s_out - s) / max(t_in - t, 1e-3))
+            c = max(cruise, 1e-3)
+            if t + (s_out - s) / c < lo + TIME_MARGIN:  # through it before it opens
+                t_mid = lo + 0.25 * (hi - lo)
+                s_mid = max(0.5 * (s_in + s_out), s)
+                target = min(cruise, (s_mid - s) / max(t_mid - t, 1e-3))
+            elif ahead > 0.0 and t + ahead / c > hi - TIME_MARGIN:  # there after it closes
+                target = max(cruise, min(top, ahead / max(hi - TIME_MARGIN - t, 1e-3)))
         if self.velocity is not None:
             v_goal = _clamp(target, self.velocity)
             adjust = abs(v * v - v_goal * v_goal) / (2.0 * COMFORT_DECEL) + v * 1.0

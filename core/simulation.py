@@ -27,7 +27,7 @@ from . import planner as pl
 from .assess import Thresholds, Verdict
 from .conflict import ConflictZones, collision_kind
 from .events import Event
-from .goal import GoalTarget, goal_reached
+from .goal import GoalTarget, goal_reached_between
 from .metrics import MetricTable
 from .observe import Observation, Observer, OcclusionConfig
 from .planner import Decision, Reasons
@@ -178,6 +178,7 @@ class Run:
 
 
 MIN_DESIRED_SPEED = 0.5  # m/s: the lowest cruise speed the goal makes the planner aim for
+HURRY = 1.5  # how much faster than cruise the planner goes to be at the goal in time
 
 
 class SimulationError(RuntimeError):
@@ -311,7 +312,8 @@ class FrenetPlanner:
         fs = pl.frenet_state(sit.reference, sit.ego, sit.kappa)
         cfg = self.config
         if self.goal is not None:
-            v = self.goal.speed(fs.s, sit.ego.time, sit.ego.v, cfg.desired_speed)
+            top = min(self.ego.max_speed, HURRY * cfg.desired_speed)
+            v = self.goal.speed(fs.s, sit.ego.time, sit.ego.v, cfg.desired_speed, top)
             if abs(v - cfg.desired_speed) > 1e-9:
                 cfg = cfg.with_speed(max(v, MIN_DESIRED_SPEED))
         lateral = None
@@ -532,7 +534,7 @@ def steps(
             )
             yield _with_events(frame, Event.collision(world.obstacle_by_id[hit].role, hit))
             return "collision", k + 1, hit, nxt, kind
-        if goal_reached(world.problem.goal, world.road, nxt, goal_ids):
+        if goal_reached_between(world.problem.goal, world.road, ego, nxt, goal_ids):
             yield _with_events(frame, Event.goal_reached())
             return "goal_reached", None, None, nxt, None
         if nxt.time > t_end + 1e-9:
