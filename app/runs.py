@@ -116,8 +116,15 @@ def simulation_error(name: str, world, e: Exception) -> str:
 
 @dataclass(frozen=True)
 class Setting:
+    """One run of a sweep: a scenario and its limits; the baseline runs with the
+    occlusion module off (the paper's baseline planner)."""
+
     scenario: str
     thresholds: dict[str, float]
+
+    @property
+    def occlusion(self) -> bool:
+        return bool(self.thresholds)
 
     @property
     def label(self) -> str:
@@ -195,7 +202,12 @@ def _run_one(
 def _simulate_row(setting, scenario_dir, max_time, rec_dir, record_all, keep_overlapping) -> dict:
     world = load_scenario(setting.scenario, scenario_dir)
     thresholds = Thresholds.from_mapping(setting.thresholds)
-    cfg = SimConfig(thresholds=thresholds, max_time=max_time, keep_overlapping=keep_overlapping)
+    cfg = SimConfig(
+        thresholds=thresholds,
+        occlusion=setting.occlusion,
+        max_time=max_time,
+        keep_overlapping=keep_overlapping,
+    )
     try:
         run = simulate(world, cfg)
     except SimulationError as e:

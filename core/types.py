@@ -48,8 +48,9 @@ def _arr(name: str, value, ndim: int | None = None, shape: tuple | None = None) 
 
 class Batched:
     """Field-wise `take` and `concat` for frozen batches: every field holds one entry per
-    element along axis 0 (an array or a tuple), except the fields named in `shared` (such
-    as the common time grid), which are the batch's own; None fields stay None."""
+    element along axis 0 (an array, a tuple or a nested batch), except the fields named in
+    `shared` (such as the common time grid), which are the batch's own; None fields stay
+    None."""
 
     shared: ClassVar[tuple[str, ...]] = ()
 
@@ -59,6 +60,8 @@ class Batched:
         def pick(name: str, v: Any) -> Any:
             if v is None or name in self.shared:
                 return v
+            if isinstance(v, Batched):
+                return v.take(index)
             if isinstance(v, tuple):
                 return tuple(v[i] for i in np.arange(len(v))[index].reshape(-1))
             return v[index]
@@ -78,6 +81,8 @@ class Batched:
                 out[f.name] = vals[0]
             elif any(v is None for v in vals):
                 out[f.name] = None
+            elif isinstance(vals[0], Batched):
+                out[f.name] = type(vals[0]).concat(vals)
             elif isinstance(vals[0], tuple):
                 out[f.name] = tuple(x for v in vals for x in v)
             else:

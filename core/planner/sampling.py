@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..route import ReferencePath
-from ..types import EgoParams, TrajectoryBatch
+from ..types import Batched, EgoParams, PhantomPredictions, TrajectoryBatch
 from .config import PlannerConfig
 from .frenet import _V_EPS, FrenetState, _cartesian, _ref_at, frenet_to_cartesian
 from .polynomials import (
@@ -36,7 +36,7 @@ from .polynomials import (
 
 
 @dataclass(frozen=True, eq=False)
-class Candidates:
+class Candidates(Batched):
     """Sampled trajectories with their sample parameters.
 
     traj: (N, T) Cartesian states with s, d filled. d_end (m), v_end (m/s), t_end (s):
@@ -181,3 +181,88 @@ def emergency_stop(
         ref, s[None], s_dot[None], s_ddot[None], d, dp, dpp
     )
     return TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=a, kappa=kappa, s=s[None], d=d)
+
+
+def stop_candidates(
+    ref: ReferencePath,
+    state: FrenetState,
+    cfg: PlannerConfig,
+    s_stop: float,
+    lateral: np.ndarray,
+    stretch: tuple[float, ...] = (1.0, 0.8, 1.25),
+) -> Candidates | None:
+    """Candidates that come to rest exactly at arc length s_stop (in front of an obstacle):
+    a quintic s(t) from the current (s, s_dot, s_ddot) to (s_stop, 0, 0), over the time a
+    constant deceleration would take times each `stretch` factor, with the lateral
+    offsets `lateral` reached over the stopping distance (d as a function of s). They
+    exist at any speed, where the grid's stop samples (which stop after v0 t_end / 2)
+    would all stop too late or too hard. None when s_stop is not ahead."""
+    t = cfg.t
+    v0 = max(state.s_dot, 0.0)
+    dist = s_stop - state.s
+    if dist <= 0.05 or v0 <= 0.05:
+        return None
+    t_const = 2.0 * dist / v0
+    ts = np.maximum(np.array(stretch) * t_const, cfg.dt)
+    ds = np.asarray(lateral, dtype=np.float64)
+    nt, nd = ts.size, ds.size
+    k = np.arange(nt * nd)
+    t_end, d_end = ts[k // nd], ds[k % nd]
+    c = quintic_coeffs(state.s, state.s_dot, state.s_ddot, s_stop, 0.0, 0.0, ts)
+    tt = np.minimum(t[None, :], ts[:, None])
+    s, s_dot, s_ddot, jerk_lon = _poly_eval(c, tt)
+    after = t[None, :] > ts[:, None]
+    s = np.where(after, s_stop, s)
+    s_dot, s_ddot, jerk_lon = (np.where(after, 0.0, z) for z in (s_dot, s_ddot, jerk_lon))
+    jerk_lon_sq = _int_sq(c[3:], ts, first=3)
+    row = k // nd
+    s, s_dot, s_ddot, jerk_lon = s[row], s_dot[row], s_ddot[row], jerk_lon[row]
+    dp0, dpp0 = state.spatial()
+    d, dp, dpp, dppp = _lateral_in_s(
+        s - state.s, np.full(k.size, dist), state.d, dp0, dpp0, d_end, cfg.min_lateral_run
+    )
+    d_dot = dp * s_dot
+    d_ddot = dpp * s_dot**2 + dp * s_ddot
+    jerk_lat = dppp * s_dot**3 + 3 * dpp * s_dot * s_ddot + dp * jerk_lon
+    x, y, heading, v, a, kappa = frenet_to_cartesian(ref, s, s_dot, s_ddot, d, dp, dpp)
+    traj = TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=a, kappa=kappa, s=s, d=d)
+    return Candidates(
+        traj=traj,
+        d_end=d_end,
+        v_end=np.zeros(k.size),
+        t_end=t_end,
+        s_dot=s_dot,
+        s_ddot=s_ddot,
+        d_dot=d_dot,
+        d_ddot=d_ddot,
+        jerk_lon=jerk_lon,
+        jerk_lat=jerk_lat,
+        lat_in_s=np.ones(k.size, dtype=bool),
+        jerk_lon_sq=jerk_lon_sq[row],
+        jerk_lat_sq=(jerk_lat**2) @ _trapezoid(t),
+    )
+
+
+def stop_point(
+    ref: ReferencePath,
+    state: FrenetState,
+    obstacles: PhantomPredictions | None,
+    ego: EgoParams,
+    gap: float = 1.0,
+) -> float | None:
+    """Where to stop in front of the nearest detected obstacle ahead in the ego's corridor
+    (its predicted position at the end of the horizon, so a slower car ahead counts where
+    it will be): its rear minus half the ego's length and a gap; None if nothing is
+    ahead."""
+    if obstacles is None or obstacles.n == 0:
+        return None
+    x, y = obstacles.x[:, -1], obstacles.y[:, -1]
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return None
+    s, d, inside = ref.to_frenet(np.column_stack([x[ok], y[ok]]))
+    half = 0.5 * np.hypot(obstacles.length[ok], obstacles.width[ok])
+    ahead = inside & (s - half > state.s) & (np.abs(d - state.d) < 0.5 * ego.width + half)
+    if not ahead.any():
+        return None
+    return float(np.min(s[ahead] - half[ahead]) - 0.5 * ego.length - gap)

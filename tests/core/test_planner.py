@@ -530,9 +530,13 @@ def test_three_thousand_samples(line):
     cfg = pl.PlannerConfig(n_t=8, n_v=25, n_d=15)
     fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 8.0, 0.0))
     p = pl.plan(line, fs, EGO, cfg, obstacles=parked(cfg.t, [40.0, 60.0], [0.0, -2.0]))
-    assert p.candidates.n == 3000 and p.candidates.traj.x.shape == (3000, 31)
+    # the grid, plus the candidates that stop in front of the car ahead (3 stopping times;
+    # the ego is on the reference path, so one lateral offset)
+    n = p.candidates.n
+    assert cfg.n_samples == 3000 and n == 3003 and p.candidates.traj.x.shape == (n, 31)
+    assert np.all(p.candidates.v_end[3000:] == 0.0)
     for arr in (p.feasibility.ok, p.costs.total, p.collision_free, p.choice.rank):
-        assert arr.shape == (3000,)
+        assert arr.shape == (n,)
     assert p.feasibility.ok.sum() > 100 and not p.choice.fallback
 
 
@@ -574,3 +578,39 @@ def test_collision_margin_and_vanished_obstacles(line):
     cost = pl.costs(c, cfg, gone, EGO)
     assert np.all(np.isfinite(cost.total))
     assert cost.raw["collision_prob"][i] < 1e-6 and pl.collision_free(c, gone, EGO)[i]
+
+
+def test_stop_before_an_obstacle_at_any_speed(line):
+    """At 20 m/s with a car parked 40 m ahead, the grid's stop samples stop too late or
+    too hard; the stop-before-obstacle candidates stop just behind it within the car's
+    deceleration, and the funnel does not hit it."""
+    cfg = pl.PlannerConfig()
+    fs = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 20.0, 0.0))
+    car = parked(cfg.t, 50.0, 0.0)
+    s_stop = pl.sampling.stop_point(line, fs, car, EGO)
+    # the line starts at x = -20; the car's half diagonal, half the ego, a 1 m gap
+    assert s_stop == pytest.approx(70.0 - 0.5 * np.hypot(4.5, 1.8) - 2.25 - 1.0)
+    extra = pl.sampling.stop_candidates(line, fs, cfg, s_stop, np.array([0.0]))
+    assert extra.n == 3
+    feas = pl.feasibility(extra, EGO, cfg)
+    # the first takes as long as a constant deceleration (3.4 s, past the 3 s horizon)
+    assert feas.ok[0] and extra.t_end[0] == pytest.approx(2 * (s_stop - fs.s) / 20.0)
+    assert np.all(extra.traj.s[feas.ok, -1] <= s_stop + 1e-9)  # never beyond the stop
+    assert np.all(np.diff(extra.traj.s[feas.ok], axis=1) >= -1e-9)  # never backwards
+    near = pl.sampling.stop_candidates(line, fs, cfg, fs.s + 25.0, np.array([0.0]))
+    assert near.traj.s[0, -1] == pytest.approx(fs.s + 25.0) and near.traj.v[0, -1] == 0.0
+    p = pl.plan(line, fs, EGO, cfg, obstacles=car)
+    grid = cfg.t_samples.size * cfg.velocities_from(20.0).size * cfg.d_samples.size
+    assert p.collision_free[p.chosen_index] and p.candidates.n == grid + 3
+    assert pl.sampling.stop_point(line, fs, None, EGO) is None
+    behind = parked(cfg.t, 0.0, 0.0)
+    assert pl.sampling.stop_point(line, fs, behind, EGO) is None
+
+
+def test_end_velocities_reach_a_fast_egos_own_speed():
+    cfg = pl.PlannerConfig(desired_speed=5.0)
+    np.testing.assert_array_equal(cfg.velocities_from(3.0), cfg.v_samples)
+    fast = cfg.velocities_from(20.0)
+    assert fast[: cfg.n_v].tolist() == cfg.v_samples.tolist()
+    assert fast.size == cfg.n_v + cfg.n_fast and fast.max() > 20.0
+    assert np.all(np.diff(fast) > 0)
