@@ -21,6 +21,7 @@ from .types import EgoState
 from .world import Goal, RoadMap
 
 SPEED_TOL = 1e-6  # m/s: a goal velocity interval is closed, up to rounding
+SPEED_MARGIN = 0.5  # m/s: how far inside a goal velocity interval the planner aims
 COMFORT_DECEL = 2.0  # m/s^2: how gently the planner adjusts its speed for the goal
 TIME_MARGIN = 0.1  # s: how far inside the goal's time window the planner aims to be
 SUBSTEPS = 8  # poses checked along each loop step, so that a fast ego cannot skip a goal
@@ -116,7 +117,10 @@ class GoalTarget:
 
 
 def _clamp(v: float, window: tuple[float, float]) -> float:
+    """v clamped into a speed window, a little inside it: a receding-horizon planner
+    approaches a target speed only asymptotically, so aiming at the edge never gets in."""
     lo, hi = max(window[0], 0.0), window[1]
     if not math.isfinite(hi):
-        return max(v, lo)
-    return min(max(v, lo), hi) if lo <= hi else hi
+        return max(v, lo + SPEED_MARGIN)
+    m = min(SPEED_MARGIN, 0.25 * max(hi - lo, 0.0))
+    return min(max(v, lo + m), hi - m) if lo <= hi else hi

@@ -54,5 +54,5 @@ def test_the_planner_aims_to_be_in_the_goal_inside_its_window():
     # the goal velocity near the goal, not from the start
     slow = GoalTarget.of(Goal(area=AREA, velocity=(0.0, 3.0)), REF)
     assert slow.speed(0.0, 0.0, 10.0, 10.0, 15.0) == pytest.approx(10.0)
-    assert slow.speed(90.0, 5.0, 10.0, 10.0, 15.0) == pytest.approx(3.0)
+    assert slow.speed(90.0, 5.0, 10.0, 10.0, 15.0) == pytest.approx(2.5)  # inside, by 0.5
     assert GoalTarget.of(Goal(time=(0.0, 9.0)), REF).speed(0.0, 0.0, 5.0, 10.0, 15.0) == 10.0
