@@ -17,12 +17,13 @@ import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .metrics.registry import METRICS
 from .metrics.table import MetricTable
+from .types import Batched
 
 # Threshold names in display order (maxima first); whether a limit is a maximum or a
 # minimum, and whether the metric is a probability, is what each metric declares.
@@ -136,7 +137,7 @@ class Thresholds:
 
 
 @dataclass(frozen=True)
-class Verdict:
+class Verdict(Batched):
     """valid: (N,) every checked threshold passed. passed: (N, M) per metric, aligned with
     names (True for unchecked metrics). checked: the enabled thresholds, in NAMES order."""
 
@@ -145,6 +146,8 @@ class Verdict:
     names: tuple[str, ...]
     checked: tuple[str, ...]
     thresholds: Thresholds = Thresholds()
+
+    shared: ClassVar[tuple[str, ...]] = ("names", "checked", "thresholds")
 
     def __post_init__(self) -> None:
         for name in ("valid", "passed"):
@@ -227,3 +230,23 @@ def cost_ranks(cost: np.ndarray) -> np.ndarray:
     """order[r] = candidate index of cost rank r (cheapest first, NaN costs last)."""
     c = np.where(np.isfinite(cost), cost, np.inf)
     return np.argsort(c, kind="stable")
+
+
+def violation(table: MetricTable, thresholds: Thresholds) -> np.ndarray:
+    """(N,) how far each trajectory is from passing: the largest normalised excess over
+    the enabled limits, max over limits of (value - limit) / limit for a maximum and
+    (limit - value) / limit for a minimum (a limit of 0 is scaled by the metric's declared
+    step instead); 0 for a trajectory that passes, inf for an undefined one or an
+    infinite excess. Among trajectories that all fail, the one with the smallest value
+    is the one that fails least."""
+    out = np.zeros(table.n)
+    for name, lim in thresholds.enabled().items():
+        j = table.index(name)
+        v = table.values[:, j]
+        scale = lim if lim > 0 else METRICS[name].limit_step
+        with np.errstate(invalid="ignore"):
+            excess = (v - lim) if Thresholds.is_maximum(name) else (lim - v)
+        e = np.where(table.defined[:, j], np.maximum(excess, 0.0) / scale, np.inf)
+        e = np.where(np.isnan(e), np.inf, e)
+        out = np.maximum(out, e)
+    return out

@@ -8,7 +8,7 @@ candidates and (predictions P x timesteps T) for phantom agents; both share one 
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Self
 
@@ -48,7 +48,8 @@ def _arr(name: str, value, ndim: int | None = None, shape: tuple | None = None) 
 
 class Batched:
     """Field-wise `take` and `concat` for frozen batches: every field holds one entry per
-    element along axis 0 (an array, a tuple or a nested batch), except the fields named in
+    element along axis 0 (an array, a tuple, a nested batch, or a mapping of arrays),
+    except the fields named in
     `shared` (such as the common time grid), which are the batch's own; None fields stay
     None."""
 
@@ -62,6 +63,8 @@ class Batched:
                 return v
             if isinstance(v, Batched):
                 return v.take(index)
+            if isinstance(v, Mapping):
+                return {k: a[index] for k, a in v.items()}
             if isinstance(v, tuple):
                 return tuple(v[i] for i in np.arange(len(v))[index].reshape(-1))
             return v[index]
@@ -83,6 +86,11 @@ class Batched:
                 out[f.name] = None
             elif isinstance(vals[0], Batched):
                 out[f.name] = type(vals[0]).concat(vals)
+            elif isinstance(vals[0], Mapping):
+                keys = set(vals[0]).intersection(*vals[1:])
+                out[f.name] = {
+                    k: np.concatenate([v[k] for v in vals]) for k in vals[0] if k in keys
+                }
             elif isinstance(vals[0], tuple):
                 out[f.name] = tuple(x for v in vals for x in v)
             else:

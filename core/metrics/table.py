@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
+
+from ..types import Batched
 
 
 @dataclass(frozen=True)
@@ -30,7 +33,7 @@ def _frozen(a: np.ndarray, dtype) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class MetricTable:
+class MetricTable(Batched):
     """Metric values of N trajectories.
 
     names: (M,) metric names. values: (N, M) float; NaN where undefined. worst: (N, M) index
@@ -46,6 +49,8 @@ class MetricTable:
     worst: np.ndarray
     defined: np.ndarray
     per_step: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    shared: ClassVar[tuple[str, ...]] = ("names",)
 
     def expand(self, rows: np.ndarray, n: int) -> MetricTable:
         """This table's rows placed at indices `rows` of an n-row table; the other rows

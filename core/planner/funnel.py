@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..assess import Thresholds, Verdict, judge
+from ..assess import Thresholds, Verdict, judge, violation
 from ..conflict import REST_SPEED, ConflictZones
 from ..metrics import MetricTable, evaluate, metric_names
 from ..route import ReferencePath
@@ -334,7 +334,14 @@ def plan(
         feas.ok, cst.total, free, None if verdict is None else verdict.valid, end_speed=cand.v_end
     )
     stop = None
-    if choice.emergency:
+    if choice.fallback and not choice.emergency and occlusion is not None:
+        stop = emergency_stop(ref, state, cfg, ego)
+        choice, table, verdict = _least_violation(
+            choice, traj, feas.ok & free, cst.total, stop, obstacles, zones, ego, occlusion
+        )
+        if not choice.emergency:
+            stop = None
+    elif choice.emergency:
         stop = emergency_stop(ref, state, cfg, ego)
         choice = _least_bad(choice, traj.v, feas, cst, known, stop, obstacles, ego)
         if not choice.emergency:
@@ -358,6 +365,53 @@ def rests_in(
     if i.size:
         out[i] = zones.hits(traj.x[i, -1], traj.y[i, -1], traj.heading[i, -1], ego)
     return out
+
+
+def _least_violation(
+    choice: Choice,
+    traj: TrajectoryBatch,
+    usable: np.ndarray,
+    cost: np.ndarray,
+    stop: TrajectoryBatch,
+    obstacles: PhantomPredictions | None,
+    zones: ConflictZones | None,
+    ego: EgoParams,
+    occlusion: Occlusion,
+) -> tuple[Choice, MetricTable, Verdict]:
+    """Some candidates are feasible and collision-free but none passes the occlusion
+    limits: the one that fails them least (`core.assess.violation`: the largest
+    normalised excess over the enabled limits); ties go to the lower end speed, then the
+    cheaper. The stop at full deceleration is taken instead when it violates strictly less
+    and is collision-free without coming to rest in a conflict zone. Returns the choice
+    and the table and verdict over the candidates (and the stop, when it is chosen)."""
+    n = traj.n
+    stop_free = bool(collision_free(stop, obstacles, ego)[0])
+    stop_free &= not bool(rests_in(zones, stop, ego, np.ones(1, bool))[0])
+    batch = TrajectoryBatch.concat([traj, stop])
+    table, verdict, _ = occlusion(batch, np.concatenate([usable, [stop_free]]))
+    measure = violation(table, verdict.thresholds)
+    idx = np.flatnonzero(usable)
+    v_end = traj.v[:, -1]
+    c = np.where(np.isfinite(cost), cost, np.inf)
+    i = int(idx[np.lexsort((c[idx], np.round(v_end[idx], 6), measure[idx]))[0]])
+    if stop_free and measure[n] < measure[i] - 1e-9:  # full braking only if it is better
+        i = n
+    how = f"largest normalised excess {measure[i]:.3g}"
+    if i == n:
+        reason = f"no valid candidate: braking at full deceleration violates least ({how})"
+        return (
+            Choice(-1, True, choice.rank, reason, emergency=True, kind="full_brake"),
+            table,
+            verdict,
+        )
+    reason = (
+        f"no valid candidate: the one that violates the limits least ({how}, rank {choice.rank[i]})"
+    )
+    return (
+        Choice(i, True, choice.rank, reason, kind="least_violation"),
+        table.take(np.arange(n)),
+        verdict.take(np.arange(n)),
+    )
 
 
 def _least_bad(

@@ -201,3 +201,29 @@ def test_verdict_is_frozen():
     v = judge(table, Thresholds(cp=0.1))
     with pytest.raises(ValueError):
         v.valid[0] = False
+
+
+def test_violation_is_the_largest_normalised_excess():
+    from occluscope.core.assess import violation
+
+    names = ("risk", "ttc", "btn")
+    values = np.array(
+        [
+            [0.005, 3.0, 0.0],  # passes
+            [0.02, 3.0, 0.0],  # risk twice the limit: excess 1
+            [0.005, 0.5, 0.0],  # ttc 1.5 s short of 2 s: 0.75
+            [0.03, 1.0, 0.0],  # both: the larger, 2
+            [np.nan, 3.0, 0.0],  # undefined
+            [0.005, 3.0, np.inf],  # an infinite btn against a limit
+        ]
+    )
+    defined = ~np.isnan(values)
+    table = MetricTable(names, values, np.full(values.shape, -1), defined)
+    v = violation(table, Thresholds(risk=0.01, ttc=2.0))
+    np.testing.assert_allclose(v[:5], [0.0, 1.0, 0.75, 2.0, np.inf])
+    assert v[5] == 0.0  # btn has no limit here
+    assert violation(table, Thresholds(btn=0.0))[5] == np.inf
+    # a limit of 0 is scaled by the metric's declared step
+    zero = violation(table, Thresholds(risk=0.0))
+    np.testing.assert_allclose(zero[1], 0.02 / 0.001)
+    assert np.all(violation(table, Thresholds()) == 0.0)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -540,32 +539,17 @@ def test_points_with_z_coordinates(tmp_path: Path) -> None:
     assert w.road.lanelets[1].polygon.area == pytest.approx(70.0)
 
 
-def test_30_lanelets_load_fast(tmp_path: Path) -> None:
-    w = sample_world()
-    w = replace(w, road=grid_road(10, 3))
-    p = tmp_path / "small.xml"
-    write_world(w, p)
-    load_world(p)  # warm up imports
-    t = time.perf_counter()
-    load_world(p)
-    assert time.perf_counter() - t < 0.5
-
-
-def test_500_lanelets_write_and_load_quickly(tmp_path: Path) -> None:
+def test_500_lanelets_write_and_load(tmp_path: Path) -> None:
+    """A large network round-trips (how long it takes is `occluscope bench`'s business)."""
     w = sample_world()
     road = grid_road(26, 20)
     assert len(road.lanelets) >= 500
     w = replace(w, road=road)
     p = tmp_path / "big.xml"
-    t = time.perf_counter()
     write_world(w, p)
-    t_write = time.perf_counter() - t
-    t = time.perf_counter()
     back = load_world(p)
-    t_load = time.perf_counter() - t
     assert len(back.road.lanelets) == len(road.lanelets)
     assert back.road.drivable.area == pytest.approx(road.drivable.area, rel=1e-4)
-    assert t_load < 3.0 and t_write < 5.0
 
 
 # --------------------------------------------------------------------------- degenerate lanelets

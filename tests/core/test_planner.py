@@ -614,3 +614,23 @@ def test_end_velocities_reach_a_fast_egos_own_speed():
     assert fast[: cfg.n_v].tolist() == cfg.v_samples.tolist()
     assert fast.size == cfg.n_v + cfg.n_fast and fast.max() > 20.0
     assert np.all(np.diff(fast) > 0)
+
+
+def test_least_violation_fallback(line):
+    """Nothing passes the occlusion limit: the candidate that fails it least is taken (the
+    one whose value is nearest the limit), not merely the slowest."""
+    cfg = pl.PlannerConfig()
+    ego_state = EgoState(10.0, 0.0, 0.0, 10.0, 0.0)
+
+    def risk_by_end_speed(traj, usable):
+        """A 'risk' that is lowest for an end speed of 5 m/s, above the limit everywhere."""
+        n = traj.n
+        r = 0.02 + 0.01 * np.abs(traj.v[:, -1] - 5.0)
+        table = MetricTable(("risk",), r[:, None], np.zeros((n, 1), int), np.ones((n, 1), bool))
+        return table, judge(table, Thresholds(risk=0.01)), {"metrics": 0.0, "assessment": 0.0}
+
+    p = pl.plan(line, ego_state, EGO, cfg, occlusion=risk_by_end_speed)
+    assert p.choice.fallback and p.choice.kind == "least_violation"
+    assert p.trajectory.v[0, -1] == pytest.approx(5.0, abs=0.7)
+    assert p.decision().fallback_kind == "least_violation"
+    assert "violates the limits least" in p.decision().fallback_reason
