@@ -32,7 +32,14 @@ from .checks import Feasibility, Reasons, collision_free, feasibility, obstacle_
 from .config import PlannerConfig
 from .costs import Costs, costs
 from .frenet import FrenetState, frenet_state
-from .sampling import Candidates, emergency_stop, sample, stop_candidates, stop_point
+from .sampling import (
+    Candidates,
+    emergency_stop,
+    sample,
+    stop_before_zones,
+    stop_candidates,
+    stop_point,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,17 +309,18 @@ def plan(
     occlusion module is off. zones: where the ego must not come to rest; a candidate
     that ends standing in one counts as colliding. lateral: end offsets to sample instead
     of the configured ones (see `sample`). Candidates that stop in front of the nearest
-    obstacle ahead are added at any speed. When every feasible candidate would touch a
-    detected obstacle, the one whose contact comes latest is taken (against traffic from
-    behind, keeping ahead of it), or the emergency stop if it does better.
+    obstacle ahead and in front of the first conflict zone ahead are added at any speed.
+    When every feasible candidate would touch a detected obstacle, the one whose contact
+    comes latest is taken (against traffic from behind, keeping ahead of it), or the
+    emergency stop if it does better.
     """
     cfg = cfg or PlannerConfig()
     if isinstance(state, EgoState):
         state = frenet_state(ref, state)
     t_all = t0 = time.perf_counter()
     cand = sample(ref, state, cfg, lateral)
-    s_stop = stop_point(ref, state, obstacles, ego)
-    if s_stop is not None:
+    stops = {stop_point(ref, state, obstacles, ego), stop_before_zones(ref, state, zones, ego)}
+    for s_stop in sorted(x for x in stops if x is not None):
         extra = stop_candidates(ref, state, cfg, s_stop, np.unique([state.d, 0.0]))
         if extra is not None:
             cand = Candidates.concat([cand, extra])

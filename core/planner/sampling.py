@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..conflict import ConflictZones
 from ..route import ReferencePath
 from ..types import Batched, EgoParams, PhantomPredictions, TrajectoryBatch
 from .config import PlannerConfig
@@ -258,10 +259,32 @@ def stop_point(
         return None
     x, y = obstacles.x[:, -1], obstacles.y[:, -1]
     ok = np.isfinite(x) & np.isfinite(y)
-    if not ok.any():
+    half = 0.5 * np.hypot(obstacles.length, obstacles.width)
+    return _first_ahead(ref, state, x[ok], y[ok], half[ok], ego, gap)
+
+
+def stop_before_zones(
+    ref: ReferencePath,
+    state: FrenetState,
+    zones: ConflictZones | None,
+    ego: EgoParams,
+    gap: float = 1.0,
+) -> float | None:
+    """Where to stop in front of the first conflict zone ahead in the ego's corridor (where
+    a road user's predicted path crosses it): the zone's near edge minus half the ego's
+    length and a gap; None if no zone lies ahead."""
+    if zones is None or zones.n == 0:
         return None
-    s, d, inside = ref.to_frenet(np.column_stack([x[ok], y[ok]]))
-    half = 0.5 * np.hypot(obstacles.length[ok], obstacles.width[ok])
+    half = 0.5 * np.hypot(zones.length, zones.width)
+    return _first_ahead(ref, state, zones.x, zones.y, half, ego, gap)
+
+
+def _first_ahead(ref, state, x, y, half, ego: EgoParams, gap: float) -> float | None:
+    """The stop point before the nearest of some footprints (centres x, y, half diagonals
+    half) that lie ahead of the ego within its corridor, or None."""
+    if x.size == 0:
+        return None
+    s, d, inside = ref.to_frenet(np.column_stack([x, y]))
     ahead = inside & (s - half > state.s) & (np.abs(d - state.d) < 0.5 * ego.width + half)
     if not ahead.any():
         return None
