@@ -25,22 +25,31 @@ from .world import RoadMap
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """radius in m; fov (opening angle) in deg, centred on the ego heading;
-    min_visible_fraction: share of an obstacle's footprint that must be visible for it to
-    count as detected; arc_step in deg: ray spacing along the range arc."""
+    """radius in m; fov (opening angle) in deg, centred on the ego heading; arc_step in
+    deg: ray spacing along the range arc.
+
+    Detection. min_visible_fraction 0 (the default, as the paper's reference
+    implementation): a road user is detected as soon as any part of its footprint comes
+    within touch_margin m of the visible area (the reference grows the visible area by
+    1 cm before its test). A fraction in (0, 1] asks for that share of the footprint to be
+    visible instead (0.5: half of it), which detects emerging road users later.
+    """
 
     radius: float = 50.0
     fov: float = 360.0
-    min_visible_fraction: float = 0.5
+    min_visible_fraction: float = 0.0
     arc_step: float = 2.0
+    touch_margin: float = 0.01
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"sensor radius must be positive, got {self.radius!r}")
         if not (0 < self.fov <= 360):
             raise ValueError(f"sensor opening angle must be in (0, 360] deg, got {self.fov!r}")
-        if not (0 < self.min_visible_fraction <= 1):
-            raise ValueError("min_visible_fraction must be in (0, 1]")
+        if not (0 <= self.min_visible_fraction <= 1):
+            raise ValueError("min_visible_fraction must be in [0, 1] (0: any part touches)")
+        if not (np.isfinite(self.touch_margin) and self.touch_margin >= 0):
+            raise ValueError("touch_margin must be a non-negative number of metres")
         if not (0 < self.arc_step <= 30):
             raise ValueError("arc_step must be in (0, 30] deg")
 
@@ -68,7 +77,7 @@ class Visibility:
     obstacles, obstacle footprints excluded); occluded_boundary: A_b; in_range: A_r ∩ A_L.
     obstacle_ids: (K,) ids of the occluders within range; shadows: K geometries (the road
     area each one hides, footprint excluded); visible_fraction: (K,) share of each
-    footprint that is visible; detected: ids whose fraction reaches the threshold.
+    footprint that is visible; detected: ids the sensor detects (see SensorConfig).
     """
 
     origin: np.ndarray
@@ -351,7 +360,11 @@ class SensorModel:
         areas = shapely.area(fps)
         seen = shapely.area(shapely.intersection(fps, seen_region))
         frac = np.where(areas > 0, seen / np.maximum(areas, 1e-12), 0.0)
-        detected = tuple(int(i) for i in ids[frac >= cfg.min_visible_fraction])
+        if cfg.min_visible_fraction > 0:
+            hit = frac >= cfg.min_visible_fraction
+        else:
+            hit = shapely.dwithin(fps, seen_region, cfg.touch_margin)
+        detected = tuple(int(i) for i in ids[hit])
         return Shadows(o, ids, fps, regions, union, frac, detected)
 
 

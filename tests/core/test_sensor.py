@@ -197,10 +197,44 @@ def test_detection_by_visible_fraction(street) -> None:
     assert frac[2] == pytest.approx(0.0, abs=1e-9)
     assert frac[3] == pytest.approx(3.5206 / 8.1, abs=1e-4)
     assert vis.detected == (1, 3)
-    # The default needs half of a footprint: car 3 (43 %) is then not detected.
-    assert SensorModel(street.road).view(street.ego_xy, 0.0, obs).detected == (1,)
+    # Half of a footprint: car 3 (43 %) is then not detected.
+    half = SensorModel(street.road, SensorConfig(min_visible_fraction=0.5))
+    assert half.view(street.ego_xy, 0.0, obs).detected == (1,)
+    # The default, as the paper's reference: any visible part is enough.
+    assert SensorModel(street.road).view(street.ego_xy, 0.0, obs).detected == (1, 3)
     # Car 2's own shadow lies inside car 1's: it hides nothing more.
     assert area(minus(vis.shadow_of(2), vis.shadow_of(1))) < TINY
+
+
+@pytest.mark.parametrize(
+    "gap, touching",
+    [(-0.05, True), (0.0, True), (0.005, True), (0.0099, True), (0.0101, False), (0.05, False)],
+)
+def test_detected_once_any_part_touches_the_visible_area(street, gap, touching) -> None:
+    # Car 1 at (20, 0) in the ego's lane hides |y| <= k (x - 5), k = 0.9 / 12.75, from the
+    # ego at (5, 0). Car 3 behind it at x in [32.75, 37.25] with its upper edge y_top:
+    # its upper near corner (32.75, y_top) comes closest to the shadow's edge, the ray
+    # y = k (x - 5). `gap` is that corner's distance to the ray (negative: the corner
+    # sticks out of the shadow by that much). The sensor grows the visible area by 1 cm:
+    # a corner within 1 cm of it counts as touching.
+    k = 0.9 / 12.75
+    y_top = k * 27.75 - gap * np.hypot(1.0, k)
+    obs = obstacles(
+        [(1, 20.0, 0.0, 0.0, 5.0, CAR_L, CAR_W), (3, 35.0, y_top - 0.9, 0.0, 5.0, CAR_L, CAR_W)]
+    )
+    vis = SensorModel(street.road).view(street.ego_xy, 0.0, obs)
+    assert vis.detected == ((1, 3) if touching else (1,))
+    frac = dict(zip(vis.obstacle_ids.tolist(), vis.visible_fraction, strict=True))
+    if gap >= 0:
+        assert frac[3] == pytest.approx(0.0, abs=1e-9)  # seen by touch, not by any area
+    else:  # a 5 cm corner (0.018 m^2): far under half of the car
+        assert 0 < frac[3] < 0.01
+    half = SensorModel(street.road, SensorConfig(min_visible_fraction=0.5))
+    assert half.view(street.ego_xy, 0.0, obs).detected == (1,)
+    # Without the margin, only a corner over the edge touches (on it: rounding decides).
+    if gap != 0:
+        exact = SensorModel(street.road, SensorConfig(touch_margin=0.0))
+        assert exact.view(street.ego_xy, 0.0, obs).detected == ((1, 3) if gap < 0 else (1,))
 
 
 def test_sensor_inside_an_obstacle_sees_nothing(street) -> None:
@@ -238,7 +272,14 @@ def test_reused_shadows_give_the_same_view(street) -> None:
 
 
 def test_config_is_validated() -> None:
-    for bad in (dict(radius=0.0), dict(fov=0.0), dict(fov=400.0), dict(min_visible_fraction=0)):
+    for bad in (
+        dict(radius=0.0),
+        dict(fov=0.0),
+        dict(fov=400.0),
+        dict(min_visible_fraction=-0.1),
+        dict(min_visible_fraction=1.1),
+        dict(touch_margin=-0.01),
+    ):
         with pytest.raises(ValueError):
             SensorConfig(**bad)
 
@@ -307,6 +348,25 @@ def test_visible_and_occluded_partition_the_road_in_range(scene) -> None:
     )
     # Visible area never lies inside an obstacle footprint.
     assert area(meet(vis.visible, fps)) < 1e-4
+
+
+@FAST
+@given(scene=scenes(), fraction=st.floats(0.01, 1.0))
+def test_touch_detection_sees_everything_the_fraction_rule_sees(scene, fraction) -> None:
+    rm, ego, heading, obs = scene
+    vis = SensorModel(rm).view(ego, heading, obs)
+    detected = set(vis.detected)
+    by_fraction = SensorModel(rm, SensorConfig(min_visible_fraction=fraction))
+    assert set(by_fraction.view(ego, heading, obs).detected) <= detected
+    frac = dict(zip(vis.obstacle_ids.tolist(), vis.visible_fraction, strict=True))
+    fps = dict(zip(obs.ids.tolist(), obs.footprints, strict=True))
+    for oid in vis.obstacle_ids.tolist():
+        # Any visible share, or a footprint within 1 cm of the visible area: detected.
+        if frac[oid] > 1e-9 or shapely.dwithin(fps[oid], vis.visible, 0.0099):
+            assert oid in detected
+    # Detection never reaches beyond the sensor range.
+    for oid in detected:
+        assert shapely.distance(shapely.Point(ego), fps[oid]) <= 50.0 + 1e-6
 
 
 def test_occluded_keeps_both_causes() -> None:
