@@ -4,7 +4,8 @@ Pedestrians walk straight across the road, orthogonal to the reference path. Cyc
 vehicles follow their lane and every route through the lanelet successors (straight, left,
 right) that the horizon reaches, at constant speed (type default, vehicles at the speed
 limit where one is known). Position covariance grows geometrically each step and the
-occupied footprint is inflated from short-term to long-term factors.
+occupied footprint is inflated (see `PhantomConfig`: both default to the paper's
+reference implementation).
 """
 
 from __future__ import annotations
@@ -18,16 +19,40 @@ from .spawn import DEFAULT_AGENTS, AgentParams, SpawnPoints
 from .types import AgentType, PhantomPredictions
 from .world import RoadMap
 
+COVARIANCE_MODELS = ("isotropic", "heading")
+INFLATION_MODELS = ("per_type", "ramp")
+
 
 @dataclass(frozen=True)
 class PhantomConfig:
-    """horizon (s) and dt (s) of the prediction grid; cov_growth: factor per step on the
-    position covariance; occupancy inflation of length and width from short-term (t=0) to
-    long-term (t=horizon) factors; max_routes: cap per agent; agents: type parameters."""
+    """How phantoms are predicted.
+
+    horizon (s) and dt (s) of the prediction grid; max_routes: cap of traces per agent;
+    use_speed_limit: vehicles drive at the lane's speed limit where one is known;
+    agents: type parameters.
+
+    Position covariance, multiplied by cov_growth at every step:
+    - "isotropic" (default, the paper's reference implementation): initial_variance m^2
+      in x and in y, no correlation;
+    - "heading": the agent type's (sigma_long, sigma_lat) along and across its heading,
+      rotated with it (occluscope's own model: vehicles are less sure of how far they get
+      than of their lane).
+
+    Occupancy footprint (occ_length x occ_width; it enters wttc, the collision probability
+    and the harm model's mass of a phantom car), from length_scale and width_scale, each
+    (short-term, long-term):
+    - "per_type" (default, the reference): a fixed factor per type, the long-term one for
+      bicycles and the short-term one for every other type;
+    - "ramp": from the short-term factor at t = 0 to the long-term one at the horizon, for
+      every type (the footprint grows with the prediction's age).
+    """
 
     horizon: float = 3.0
     dt: float = 0.1
     cov_growth: float = 1.05
+    covariance: str = "isotropic"
+    initial_variance: float = 0.1
+    inflation: str = "per_type"
     length_scale: tuple[float, float] = (1.2, 1.4)
     width_scale: tuple[float, float] = (1.3, 2.5)
     max_routes: int = 6
@@ -39,6 +64,12 @@ class PhantomConfig:
             raise ValueError("phantom horizon and dt must be positive, horizon >= dt")
         if not self.cov_growth >= 1:
             raise ValueError("cov_growth must be >= 1 (uncertainty never shrinks)")
+        if self.covariance not in COVARIANCE_MODELS:
+            raise ValueError(f"covariance must be one of {COVARIANCE_MODELS}")
+        if not (np.isfinite(self.initial_variance) and self.initial_variance > 0):
+            raise ValueError("initial_variance must be a positive number of m^2")
+        if self.inflation not in INFLATION_MODELS:
+            raise ValueError(f"inflation must be one of {INFLATION_MODELS}")
         for lo, hi in (self.length_scale, self.width_scale):
             if not 1 <= lo <= hi:
                 raise ValueError("footprint inflation factors must satisfy 1 <= short <= long")
@@ -139,23 +170,10 @@ def predict(
     x = np.array(rows["x"])
     heading = np.array(rows["heading"])
     kind = np.array(rows["kind"])
-    # Covariance: (sigma_long, sigma_lat) rotated to the heading, grown geometrically.
-    sl = np.array([cfg.agents[AgentType(k)].sigma_long for k in kind])
-    sw = np.array([cfg.agents[AgentType(k)].sigma_lat for k in kind])
-    growth = cfg.cov_growth ** np.arange(T)
-    hh = np.where(np.isfinite(heading), heading, 0.0)
-    c, s = np.cos(hh), np.sin(hh)
-    a = (sl**2)[:, None] * growth
-    b = (sw**2)[:, None] * growth
-    cov = np.empty((P, T, 2, 2))
-    cov[..., 0, 0] = a * c * c + b * s * s
-    cov[..., 1, 1] = a * s * s + b * c * c
-    cov[..., 0, 1] = cov[..., 1, 0] = (a - b) * c * s
-    frac = t / t[-1] if t[-1] > 0 else np.zeros_like(t)
-    ls = cfg.length_scale[0] + (cfg.length_scale[1] - cfg.length_scale[0]) * frac
-    ws = cfg.width_scale[0] + (cfg.width_scale[1] - cfg.width_scale[0]) * frac
+    cov = _covariance(cfg, kind, heading, T)
     length = np.array(rows["length"])
     width = np.array(rows["width"])
+    ls, ws = _inflation(cfg, kind, t)
     return PhantomPredictions(
         t=t,
         agent=np.array(rows["agent"]),
@@ -168,10 +186,47 @@ def predict(
         heading=heading,
         v=np.array(rows["v"]),
         cov=cov,
-        occ_length=length[:, None] * ls[None],
-        occ_width=width[:, None] * ws[None],
+        occ_length=length[:, None] * ls,
+        occ_width=width[:, None] * ws,
         route=tuple(rows["route"]),
     )
+
+
+def _covariance(cfg: PhantomConfig, kind: np.ndarray, heading: np.ndarray, T: int) -> np.ndarray:
+    """(P, T, 2, 2) position covariance of the configured model."""
+    growth = cfg.cov_growth ** np.arange(T)
+    P = kind.shape[0]
+    cov = np.zeros((P, T, 2, 2))
+    if cfg.covariance == "isotropic":
+        cov[..., 0, 0] = cov[..., 1, 1] = cfg.initial_variance * growth
+        return cov
+    sl = np.array([cfg.agents[AgentType(k)].sigma_long for k in kind])
+    sw = np.array([cfg.agents[AgentType(k)].sigma_lat for k in kind])
+    hh = np.where(np.isfinite(heading), heading, 0.0)
+    c, s = np.cos(hh), np.sin(hh)
+    a = (sl**2)[:, None] * growth
+    b = (sw**2)[:, None] * growth
+    cov[..., 0, 0] = a * c * c + b * s * s
+    cov[..., 1, 1] = a * s * s + b * c * c
+    cov[..., 0, 1] = cov[..., 1, 0] = (a - b) * c * s
+    return cov
+
+
+def _inflation(
+    cfg: PhantomConfig, kind: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(P, T) factors on the nominal length and width of the configured model."""
+    (l0, l1), (w0, w1) = cfg.length_scale, cfg.width_scale
+    if cfg.inflation == "per_type":
+        bike = (kind == int(AgentType.BICYCLE))[:, None]
+        shape = (kind.shape[0], t.shape[0])
+        return (
+            np.broadcast_to(np.where(bike, l1, l0), shape),
+            np.broadcast_to(np.where(bike, w1, w0), shape),
+        )
+    frac = t / t[-1] if t[-1] > 0 else np.zeros_like(t)
+    ramp = np.broadcast_to(frac[None], (kind.shape[0], t.shape[0]))
+    return l0 + (l1 - l0) * ramp, w0 + (w1 - w0) * ramp
 
 
 def _arc_position(c: np.ndarray, cs: np.ndarray, p: np.ndarray) -> float:

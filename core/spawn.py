@@ -42,7 +42,7 @@ class SpawnKind(enum.IntEnum):
 class AgentParams:
     """Phantom agent type parameters: length, width (m), speed (m/s), required free area
     (m^2) to hide one behind a moving obstacle, position standard deviation at t=0 along
-    and across the heading (m)."""
+    and across the heading (m; used by PhantomConfig(covariance="heading"))."""
 
     length: float
     width: float

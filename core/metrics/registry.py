@@ -354,18 +354,29 @@ class CollisionProbability:
     cp: np.ndarray
 
 
+def _phantom_size(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+    """(P, T) length and width of the phantoms for cp and harm: the occupancy footprint,
+    or the nominal one (MetricConfig.inflated_footprint)."""
+    al = ctx.al
+    if ctx.config.inflated_footprint:
+        return al.ql, al.qw
+    shape = (al.p, al.steps)
+    return np.broadcast_to(al.pl[:, None], shape), np.broadcast_to(al.pw[:, None], shape)
+
+
 @intermediate("cp", requires=("pairs",))
 def _cp(ctx: Context) -> CollisionProbability:
     al = ctx.al
     n, p, steps = al.n, al.p, al.steps
     pr: Pairs = ctx.get("pairs")
     a, b = _ego_half(al)
-    r = np.sqrt(al.pl * al.pw / math.pi)  # disc of the phantom's nominal area
-    ha, hb = a + r, b + r  # (P,) half-sides of the inflated ego rectangle
+    ln, wd = _phantom_size(ctx)
+    r = np.sqrt(ln * wd / math.pi)  # (P, T) disc of the phantom's area
+    ha, hb = a + r, b + r  # (P, T) half-sides of the inflated ego rectangle
     sxx, syy, sxy = al.cov[..., 0, 0], al.cov[..., 1, 1], al.cov[..., 0, 1]
     lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
     # Gaussian mass beyond CLIP sigmas of the largest axis is negligible (< 1e-9)
-    reach = circumradius(ha, hb)[:, None] + CLIP * np.sqrt(lam)
+    reach = circumradius(ha, hb) + CLIP * np.sqrt(lam)
     cp = np.zeros((n, p, steps))
     idx = np.flatnonzero((pr.d2 <= (reach * reach)[None]) & al.step_ok[None])
     if idx.size:
@@ -382,17 +393,21 @@ def _cp(ctx: Context) -> CollisionProbability:
             c * c * xx + 2.0 * cs * xy + s * s * yy,
             s * s * xx - 2.0 * cs * xy + c * c * yy,
             cs * (yy - xx) + (c * c - s * s) * xy,
-            ha[pi],
-            hb[pi],
+            ha.ravel()[pt],
+            hb.ravel()[pt],
             dtype=np.float32,
         )
     return CollisionProbability(cp)
 
 
-def harm_at(al: Aligned, n: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+def harm_at(
+    al: Aligned, n: np.ndarray, p: np.ndarray, t: np.ndarray, inflated: bool = True
+) -> np.ndarray:
     """MAIS3+ probability of the other party (0..1) for collisions of trajectory n with
     prediction p at step t (flat index arrays), from the harm model of Geisslinger et al.
-    that the paper uses for its harm and risk metric."""
+    that the paper uses for its harm and risk metric. A phantom car's mass is that of its
+    occupancy footprint at the step (inflated, as the paper's reference implementation), or
+    of its nominal footprint (inflated False)."""
     steps = al.steps
     et = n * steps + t
     pt = p * steps + t
@@ -402,7 +417,10 @@ def harm_at(al: Aligned, n: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndar
     cos_pdof = -(ec * pc + es * ps)  # pdof = yaw_obs - yaw_ego + pi
     dv = np.sqrt(np.maximum(ve * ve + vo * vo + 2.0 * ve * vo * cos_pdof, 0.0))
     m_ego = al.ego.mass
-    m_obs = obstacle_mass(al.kind, al.pl, al.pw)[p]
+    if inflated:
+        m_obs = obstacle_mass(al.kind[p], al.ql.ravel()[pt], al.qw.ravel()[pt])
+    else:
+        m_obs = obstacle_mass(al.kind, al.pl, al.pw)[p]
     dv_obs = m_ego / (m_ego + m_obs) * dv
     # where the phantom is hit: the ego's position seen from the phantom's heading
     rx = al.ex.ravel()[et] - al.px.ravel()[pt]
@@ -436,11 +454,13 @@ def _harm(ctx: Context) -> Harm:
     harm = np.zeros((n, p))
     ni, pi = np.nonzero(peak_cp > ctx.config.harm_min_cp)
     if ni.size:
-        harm[ni, pi] = harm_at(al, ni, pi, peak[ni, pi])
+        harm[ni, pi] = harm_at(al, ni, pi, peak[ni, pi], ctx.config.inflated_footprint)
     risk = np.zeros((n, p, steps))
     idx = np.flatnonzero(cp > 0.0)
     if idx.size:
-        risk.ravel()[idx] = cp.ravel()[idx] * harm_at(al, *_decode(idx, p, steps))
+        risk.ravel()[idx] = cp.ravel()[idx] * harm_at(
+            al, *_decode(idx, p, steps), ctx.config.inflated_footprint
+        )
     return Harm(harm, risk)
 
 
@@ -543,8 +563,12 @@ def dce(ctx: Context):
 def cp(ctx: Context):
     """Collision probability: per step, the probability that the phantom's centre (Gaussian
     with the predicted mean and covariance) lies in the ego rectangle grown on every side by
-    the radius of a disc of the phantom's nominal area, sqrt(l w / pi); max over steps and
-    predictions."""
+    the radius of a disc of the phantom's occupancy footprint, sqrt(occ_length occ_width /
+    pi) (nominal footprint with MetricConfig.inflated_footprint False); max over steps and
+    predictions. The paper's reference implementation instead averages three Gaussian
+    probabilities (the phantom's centre, front and back, with its inflated length) over
+    axis-aligned boxes around the ego, one step apart; here the rotated ego rectangle is
+    integrated exactly on aligned steps."""
     return _worst_max(ctx.get("cp").cp)
 
 

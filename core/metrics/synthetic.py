@@ -25,7 +25,8 @@ def synthetic_case(
     Trajectories combine a lateral offset of -3.5..3.5 m reached smoothly over the horizon
     with a constant acceleration of -4..+1.5 m/s^2. Phantoms move at constant velocity with
     a geometrically growing, along-track-elongated covariance and an occupancy footprint
-    inflated from x1.2/x1.3 to x1.4/x2.5 (the defaults of the paper's reference implementation).
+    inflated from x1.2/x1.3 to x1.4/x2.5 over the horizon (the "ramp" model of
+    PhantomConfig, on the factors of the paper's reference implementation).
     """
     rng = np.random.default_rng(seed)
     ego = EgoParams()

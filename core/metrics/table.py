@@ -14,9 +14,13 @@ class MetricConfig:
 
     harm_min_cp: harm of a prediction counts only if its highest per-step collision
     probability exceeds this (reference implementation: 0.01).
+    inflated_footprint: the collision probability and the harm model's mass of a phantom
+    car use each prediction's occupancy footprint (occ_length x occ_width), as the paper's
+    reference implementation; False: its nominal footprint (length x width).
     """
 
     harm_min_cp: float = 0.01
+    inflated_footprint: bool = True
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.harm_min_cp <= 1.0):

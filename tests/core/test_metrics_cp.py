@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from occluscope.core.metrics import evaluate
+from occluscope.core.metrics import MetricConfig, evaluate
 from occluscope.core.metrics.gauss import ndtr, rect_probability
 from occluscope.core.types import AgentType, EgoParams, PhantomPredictions, TrajectoryBatch
 
@@ -94,9 +94,12 @@ def test_rect_probability_vs_dblquad(mean, sig, centre, heading):
     assert got == pytest.approx(ref, abs=1e-3)
 
 
-def test_cp_metric_vs_dblquad_end_to_end():
-    # One trajectory, one pedestrian; the metric inflates the ego by sqrt(l w / pi) on every
-    # side and takes the max over steps. Compare every step's value with dblquad.
+@pytest.mark.parametrize("inflated", [True, False])
+def test_cp_metric_vs_dblquad_end_to_end(inflated):
+    # One trajectory, one pedestrian; the metric grows the ego by sqrt(l w / pi) on every
+    # side, (l, w) the phantom's occupancy footprint (0.4 x 0.7 m) or with inflated False
+    # its nominal one (0.3 x 0.5 m), and takes the max over steps. Compare every step's
+    # value with dblquad.
     steps = 6
     t = np.arange(steps) * 0.1
     ex, ey = 1.0 + 8.0 * t, 0.3 * t
@@ -127,8 +130,8 @@ def test_cp_metric_vs_dblquad_end_to_end():
         occ_width=np.full((1, steps), 0.7),
     )
     ego = EgoParams()
-    r = math.sqrt(0.3 * 0.5 / math.pi)
-    table = evaluate(traj, preds, ego, ["cp"])
+    r = math.sqrt((0.4 * 0.7 if inflated else 0.3 * 0.5) / math.pi)
+    table = evaluate(traj, preds, ego, ["cp"], MetricConfig(inflated_footprint=inflated))
     ref = [
         reference(
             (px[k], py[k]), cov[0, k], (ex[k], ey[k]), eh[k], ego.length / 2 + r, ego.width / 2 + r

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from occluscope.core.metrics import evaluate, harm_at
+from occluscope.core.metrics import MetricConfig, evaluate, harm_at
 from occluscope.core.metrics.aligned import Aligned
 from occluscope.core.types import AgentType, EgoParams, PhantomPredictions, TrajectoryBatch
 
@@ -205,9 +205,9 @@ def _mass_car(length: float, width: float) -> float:
     return -1333.5 + 526.9 * (length * width) ** 0.8
 
 
-def _single(trajs, preds, t_index: int) -> float:
+def _single(trajs, preds, t_index: int, inflated: bool = True) -> float:
     al = Aligned.build(trajs, preds, EGO)
-    return float(harm_at(al, np.array([0]), np.array([0]), np.array([t_index]))[0])
+    return float(harm_at(al, np.array([0]), np.array([0]), np.array([t_index]), inflated)[0])
 
 
 def test_harm_car_side_impact():
@@ -224,6 +224,35 @@ def test_harm_car_side_impact():
     traj = TrajectoryBatch(t=T, x=x, y=x, heading=x, v=x + 10, a=x)
     car = phantom(AgentType.CAR, 5.0, 0.0, math.pi / 2, 10.0, 4.8, 2.0)
     assert _single(traj, car, 0) == pytest.approx(expected, rel=1e-9)
+
+
+def test_harm_phantom_car_mass_from_its_inflated_footprint():
+    # The side impact above, with the car's occupancy footprint inflated x1.2 / x1.3 (the
+    # reference's short-term factors): 5.76 x 2.6 = 14.976 m^2, mass -1333.5 + 526.9 *
+    # 14.976^0.8 = 3259.0 kg. The heavier car takes a smaller share of the delta-v:
+    # dv_obs = 1475.3 / 4734.2 * 14.142 = 4.407, p = 1 / (1 + exp(4.457 - 0.177 * 4.407 -
+    # 0.244)) = 0.0313. With inflated False the nominal mass (1884.2 kg) is used as before.
+    m_e, m_o = _mass_car(4.5, 1.8), _mass_car(5.76, 2.6)
+    assert m_o == pytest.approx(3259.0, abs=0.1)
+    dv_obs = m_e / (m_e + m_o) * math.sqrt(200.0)
+    expected = 1 / (1 + math.exp(-(-4.457 + 0.177 * dv_obs + 0.244)))
+    assert expected == pytest.approx(0.0313, abs=1e-4)
+    x = np.zeros((1, STEPS))
+    traj = TrajectoryBatch(t=T, x=x, y=x, heading=x, v=x + 10, a=x)
+    car = phantom(AgentType.CAR, 5.0, 0.0, math.pi / 2, 10.0, 4.8, 2.0, occ=(1.2, 1.3))
+    assert _single(traj, car, 0) == pytest.approx(expected, rel=1e-9)
+    nominal = m_e / (m_e + _mass_car(4.8, 2.0)) * math.sqrt(200.0)
+    assert _single(traj, car, 0, inflated=False) == pytest.approx(
+        1 / (1 + math.exp(-(-4.457 + 0.177 * nominal + 0.244))), rel=1e-9
+    )
+    # The metric follows the configuration (the car now drives through the ego's position,
+    # cp 1); a pedestrian's mass (75 kg) does not depend on its footprint.
+    through = phantom(AgentType.CAR, 0.0, -5.0, math.pi / 2, 10.0, 4.8, 2.0, occ=(1.2, 1.3))
+    on = evaluate(traj, through, EGO, ["harm"]).column("harm")[0]
+    off = evaluate(traj, through, EGO, ["harm"], MetricConfig(inflated_footprint=False))
+    assert 0 < on < off.column("harm")[0]
+    ped = phantom(AgentType.PEDESTRIAN, 5.0, -1.0, math.pi / 2, 1.4, 0.3, 0.5, occ=(1.2, 1.3))
+    assert _single(ego_straight(), ped, 0) == _single(ego_straight(), ped, 0, inflated=False)
 
 
 def test_harm_car_front_and_rear_areas():

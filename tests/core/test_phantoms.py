@@ -144,12 +144,30 @@ def test_speed_limit_for_vehicles_only() -> None:
     assert pred.x[0, -1] == pytest.approx(5.0 + 8.0 * 3.0)
 
 
-def test_covariance_grows_by_the_factor_and_stays_spd() -> None:
+def test_covariance_is_isotropic_0_1_m2_growing_by_the_factor() -> None:
+    # The reference's model: 0.1 m^2 in x and in y at t = 0, uncorrelated, times 1.05 per
+    # step, whatever the type and heading.
+    sp = points(
+        (AgentType.PEDESTRIAN, 0.0, 0.0, 0.3, -1),
+        (AgentType.BICYCLE, -8.0, -1.75, 0.0, 1),
+        (AgentType.CAR, -20.0, -1.75, 0.0, 1),
+    )
+    pred = predict(sp, PhantomConfig(), RouteCache(CROSSING))
+    k = np.arange(pred.t.size)
+    want = np.zeros((pred.n, k.size, 2, 2))
+    want[..., 0, 0] = want[..., 1, 1] = 0.1 * 1.05**k
+    assert np.allclose(pred.cov, want)
+    faster = predict(sp, PhantomConfig(cov_growth=1.2, initial_variance=0.5), RouteCache(CROSSING))
+    assert np.allclose(faster.cov[:, :, 0, 0], 0.5 * 1.2**k)
+    assert np.allclose(faster.cov[:, :, 0, 1], 0.0)
+
+
+def test_heading_covariance_grows_by_the_factor_and_stays_spd() -> None:
     sp = points(
         (AgentType.PEDESTRIAN, 0.0, 0.0, 0.3, -1),
         (AgentType.BICYCLE, -8.0, -1.75, 0.0, 1),
     )
-    cfg = PhantomConfig()
+    cfg = PhantomConfig(covariance="heading")
     pred = predict(sp, cfg, RouteCache(CROSSING))
     cov = pred.cov
     k = np.arange(pred.t.size)
@@ -169,19 +187,40 @@ def test_covariance_grows_by_the_factor_and_stays_spd() -> None:
     assert np.all(np.linalg.eigvalsh(cov) > 0)
     # At a constant heading (the pedestrian) each step is 1.05 times the one before.
     assert np.allclose(cov[0, 1:], 1.05 * cov[0, :-1])
-    faster = predict(sp, PhantomConfig(cov_growth=1.2), RouteCache(CROSSING))
+    faster = predict(sp, PhantomConfig(covariance="heading", cov_growth=1.2), RouteCache(CROSSING))
     assert np.allclose(faster.cov[0, 1:], 1.2 * faster.cov[0, :-1])
     assert np.allclose(np.linalg.eigvalsh(faster.cov)[..., 0], 0.3**2 * 1.2**k)
 
 
-def test_occupancy_inflation_within_the_configured_factors() -> None:
-    sp = points(
-        (AgentType.PEDESTRIAN, 0.0, 0.0, 0.3, -1),
-        (AgentType.BICYCLE, -8.0, -1.75, 0.0, 1),
-        (AgentType.CAR, -20.0, -1.75, 0.0, 1),
-    )
+SPOTS = (
+    (AgentType.PEDESTRIAN, 0.0, 0.0, 0.3, -1),
+    (AgentType.BICYCLE, -8.0, -1.75, 0.0, 1),
+    (AgentType.CAR, -20.0, -1.75, 0.0, 1),
+)
+
+
+def test_occupancy_inflation_is_fixed_per_type() -> None:
+    # The reference's model: bicycles take the long-term factors (length x1.4, width
+    # x2.5), pedestrians and cars the short-term ones (x1.2, x1.3), at every step.
+    pred = predict(points(*SPOTS), PhantomConfig(), RouteCache(CROSSING))
+    bike = pred.kind == AgentType.BICYCLE
+    assert bike.any() and (~bike).any()
+    fl = pred.occ_length / pred.length[:, None]
+    fw = pred.occ_width / pred.width[:, None]
+    assert np.allclose(fl[bike], 1.4) and np.allclose(fw[bike], 2.5)
+    assert np.allclose(fl[~bike], 1.2) and np.allclose(fw[~bike], 1.3)
+    other = PhantomConfig(length_scale=(1.0, 1.1), width_scale=(1.5, 2.0))
+    pred = predict(points(*SPOTS), other, RouteCache(CROSSING))
+    bike = pred.kind == AgentType.BICYCLE
+    assert np.allclose(pred.occ_length[bike] / 2.0, 1.1)
+    assert np.allclose(pred.occ_width[~bike] / pred.width[~bike, None], 1.5)
+
+
+def test_occupancy_inflation_ramp_within_the_configured_factors() -> None:
+    sp = points(*SPOTS)
     for ls, ws in [((1.2, 1.4), (1.3, 2.5)), ((1.0, 1.0), (1.0, 3.0))]:
-        pred = predict(sp, PhantomConfig(length_scale=ls, width_scale=ws), RouteCache(CROSSING))
+        cfg = PhantomConfig(inflation="ramp", length_scale=ls, width_scale=ws)
+        pred = predict(sp, cfg, RouteCache(CROSSING))
         fl = pred.occ_length / pred.length[:, None]
         fw = pred.occ_width / pred.width[:, None]
         assert np.all(fl >= ls[0] - 1e-12) and np.all(fl <= ls[1] + 1e-12)
@@ -201,6 +240,9 @@ def test_config_is_validated() -> None:
         dict(length_scale=(1.5, 1.2)),
         dict(width_scale=(0.9, 1.2)),
         dict(max_routes=0),
+        dict(covariance="diagonal"),
+        dict(initial_variance=0.0),
+        dict(inflation="linear"),
     ):
         with pytest.raises(ValueError):
             PhantomConfig(**bad)
