@@ -17,7 +17,7 @@ import numpy as np
 from .phantoms import PhantomConfig, RouteCache, predict
 from .route import ReferencePath
 from .sensor import BoundaryView, SensorConfig, SensorModel, Shadows, Visibility
-from .spawn import LaneSamples, SpawnConfig, SpawnPoints, find_spawn_points
+from .spawn import Intention, SpawnConfig, SpawnMap, SpawnPoints, ego_intention, find_spawn_points
 from .types import EgoState, ObstacleSet, PhantomPredictions
 from .world import RoadMap
 
@@ -34,7 +34,8 @@ class OcclusionConfig:
 @dataclass(frozen=True)
 class Observation:
     """One step's perception: visible/occluded areas, spawn points, phantom predictions,
-    the ego's Frenet position (s, d) and stage timings in ms."""
+    the ego's Frenet position (s, d), its intention (which blind spots were searched) and
+    stage timings in ms."""
 
     visibility: Visibility
     spawn: SpawnPoints
@@ -42,6 +43,7 @@ class Observation:
     ego_s: float
     ego_d: float
     timings: dict[str, float]
+    intention: Intention = Intention.STRAIGHT
 
 
 class Observer:
@@ -54,7 +56,7 @@ class Observer:
         self.ref = ref
         self.config = config or OcclusionConfig()
         self.sensor = SensorModel(road, self.config.sensor)
-        self.lanes = LaneSamples.of(road)
+        self.spawn_map = SpawnMap.of(road, ref, self.config.spawn)
         self.routes = RouteCache(road)
 
     def observe(
@@ -76,16 +78,18 @@ class Observer:
         vis = self.sensor.view(origin, ego.heading, obstacles, boundary=boundary, shadows=shadows)
         t1 = time.perf_counter()
         s, d, _ = self.ref.to_frenet(origin)
+        sc = cfg.spawn
+        intention = ego_intention(self.ref, float(s), sc.look_ahead(ego.v), sc.turn_curvature)
         sp = find_spawn_points(
-            self.road,
-            self.ref,
-            self.lanes,
+            self.spawn_map,
             origin,
             float(s),
             vis,
             obstacles,
-            cfg.spawn,
+            sc,
             cfg.phantoms.agents,
+            speed=ego.v,
+            intention=intention,
         )
         t2 = time.perf_counter()
         preds = predict(sp, cfg.phantoms, self.routes)
@@ -95,7 +99,7 @@ class Observer:
             "spawn": (t2 - t1) * 1e3,
             "phantoms": (t3 - t2) * 1e3,
         }
-        return Observation(vis, sp, preds, float(s), float(d), timings)
+        return Observation(vis, sp, preds, float(s), float(d), timings, intention)
 
     def detect(
         self, ego: EgoState, ground_truth: ObstacleSet

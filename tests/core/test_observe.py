@@ -9,7 +9,7 @@ from roadkit import CAR_L, CAR_W, obstacles
 
 from occluscope.core.observe import Observation, Observer, OcclusionConfig
 from occluscope.core.phantoms import PhantomConfig
-from occluscope.core.spawn import SpawnKind
+from occluscope.core.spawn import Intention, SpawnKind
 from occluscope.core.types import AgentType, EgoState, ObstacleSet
 
 STAGES = {"sensor", "spawn", "phantoms"}
@@ -59,11 +59,20 @@ def test_empty_obstacle_set(street, corner) -> None:
     assert obs.spawn.n == 0 and obs.predictions.n == 0
     assert obs.visibility.occluded.is_empty and obs.visibility.detected == ()
     assert obs.visibility.visible.area == pytest.approx(obs.visibility.in_range.area, abs=1e-3)
-    # The corner still hides the crossing street: a pedestrian on the path behind it.
-    obs = Observer(corner.road, corner.ref).observe(ego_of(corner), ObstacleSet.empty())
+    assert obs.intention == Intention.STRAIGHT
+    # The corner still hides the crossing street: at 10 m/s (a 40 m look-ahead) the ego
+    # turns left there, and a pedestrian stands beside the path behind the corner.
+    obs = Observer(corner.road, corner.ref).observe(ego_of(corner, 10.0), ObstacleSet.empty())
     check(obs)
+    assert obs.intention == Intention.LEFT_TURN
     assert obs.spawn.kind.tolist() == [SpawnKind.TURN]
     assert obs.predictions.n == 1 and obs.predictions.kind[0] == AgentType.PEDESTRIAN
+    # At 8 m/s the 32 m look-ahead holds the arc (it starts 26.5 m ahead) but ends before
+    # the path's first hidden point (36 m ahead); at 4 m/s (25 m) it ends before the arc.
+    obs = Observer(corner.road, corner.ref).observe(ego_of(corner, 8.0), ObstacleSet.empty())
+    assert obs.intention == Intention.LEFT_TURN and obs.spawn.n == 0
+    obs = Observer(corner.road, corner.ref).observe(ego_of(corner, 4.0), ObstacleSet.empty())
+    assert obs.intention == Intention.STRAIGHT and obs.spawn.n == 0
 
 
 def test_intersection_with_a_crossing_car(crossing) -> None:
@@ -71,10 +80,13 @@ def test_intersection_with_a_crossing_car(crossing) -> None:
     obs = observer.observe(ego_of(crossing), crossing.obstacles)
     check(obs)
     kinds = obs.spawn.kind.tolist()
-    # The car hides the path beyond it (a pedestrian there) and the east arm (a cyclist).
-    assert kinds == [SpawnKind.TURN, SpawnKind.DYNAMIC]
-    i = kinds.index(SpawnKind.DYNAMIC)
-    assert obs.spawn.agent[i] == AgentType.BICYCLE and obs.spawn.cause[i] == 200
+    # The ego goes straight on: the car hides the east arm, a cyclist and a car there (no
+    # pedestrian behind a turn, though the car hides the path beyond it).
+    assert obs.intention == Intention.STRAIGHT
+    assert kinds == [SpawnKind.DYNAMIC, SpawnKind.DYNAMIC]
+    assert obs.spawn.agent.tolist() == [AgentType.BICYCLE, AgentType.CAR]
+    assert obs.spawn.cause.tolist() == [200, 200]
+    i = 0
     bike = obs.predictions.spawn == i
     # One trace per route from the lanelet it starts on; all move at 5 m/s.
     routes = [obs.predictions.route[k] for k in np.flatnonzero(bike)]
@@ -84,16 +96,17 @@ def test_intersection_with_a_crossing_car(crossing) -> None:
 
 
 def test_right_turn_behind_the_kerb(right_turn) -> None:
-    # The inner kerb (radius 1.75 m about (0, -5.25)) hides the southbound street: the
-    # first hidden point of the path lies past the corner, on the path.
+    # The inner kerb (radius 1.75 m about (0, -5.25)) hides the southbound street: past
+    # the corner, 1 m right of the path (on the kerb side), a pedestrian who walks across.
     observer = Observer(right_turn.road, right_turn.ref)
     obs = observer.observe(ego_of(right_turn), ObstacleSet.empty())
     check(obs)
+    assert obs.intention == Intention.RIGHT_TURN
     assert obs.spawn.kind.tolist() == [SpawnKind.TURN]
     x, y = obs.spawn.x[0], obs.spawn.y[0]
     assert x > 0 and y < -1.75
     _, d, inside = right_turn.ref.to_frenet(np.array([x, y]))
-    assert bool(inside) and abs(float(d)) < 1e-6
+    assert bool(inside) and float(d) == pytest.approx(-1.0, abs=1e-6)
     assert obs.visibility.occluded_boundary.contains(shapely.Point(x, y))
 
 
