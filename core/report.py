@@ -7,7 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from .simulation import Run
+from .simulation import Frame, Run
+from .spawn import SpawnKind
+from .types import AgentType
 
 
 def _num(v: float | None) -> float | None | str:
@@ -42,6 +44,23 @@ def timing_summary(run: Run) -> dict[str, dict[str, float]]:
     }
 
 
+def phantoms(frame: Frame) -> list[dict[str, Any]]:
+    """The phantoms predicted at a step, one per spawn point that has a prediction: kind
+    ("pedestrian", "bicycle", "car"), source ("static", "turn", "moving": the blind
+    spot's cause) and x, y of the spawn point (m)."""
+    sp = frame.spawn
+    return [
+        {
+            "kind": AgentType(int(sp.agent[i])).label,
+            "source": SpawnKind(int(sp.kind[i])).source,
+            "x": _num(sp.x[i]),
+            "y": _num(sp.y[i]),
+        }
+        for i in sorted(set(frame.predictions.spawn.tolist()))
+        if 0 <= i < sp.n
+    ]
+
+
 def per_step(run: Run) -> list[dict[str, Any]]:
     out = []
     for f in run.frames:
@@ -60,6 +79,8 @@ def per_step(run: Run) -> list[dict[str, Any]]:
                 "n_valid": int(np.count_nonzero(f.feasible & f.collision_free & f.valid)),
                 "n_spawn_points": int(f.spawn.n),
                 "n_phantoms": int(len(set(f.predictions.agent.tolist()))),
+                "intention": f.intention.label,
+                "phantoms": phantoms(f),
                 "visible_area": _num(vis.visible.area),
                 "occluded_area": _num(vis.occluded_obstacles.area + vis.occluded_boundary.area),
                 "fallback": bool(f.fallback),

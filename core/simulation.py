@@ -31,7 +31,7 @@ from .planner import Decision, Reasons
 from .route import ReferencePath, reference_path_for
 from .sensor import BoundaryView, Shadows, Visibility
 from .shapes import rectangle
-from .spawn import SpawnPoints
+from .spawn import Intention, SpawnPoints
 from .types import EgoParams, EgoState, ObstacleSet, PhantomPredictions, TrajectoryBatch
 from .world import World
 
@@ -74,7 +74,9 @@ class Frame:
     (valid is all True when no limits apply); infeasible_reason[i]: the failed checks;
     cost: (N,); metrics/verdict: None when the occlusion module is off; chosen: index
     into candidates; fallback: no candidate passed, braking was chosen; events: what
-    happened at this step (core.events); timings: ms per stage.
+    happened at this step (core.events); timings: ms per stage; intention: what the ego
+    was about to do (straight on, turning left or right), which decides the blind spots
+    searched.
     """
 
     step: int
@@ -100,6 +102,7 @@ class Frame:
     emergency: bool
     events: tuple[Event, ...]
     timings: dict[str, float]
+    intention: Intention = Intention.STRAIGHT
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -493,6 +496,7 @@ def steps(
             emergency=dec.emergency,
             events=tuple(events),
             timings=timings,
+            intention=obs.intention,
         )
         nxt = advance(ego, dec.candidates, dec.chosen, dt)
         gt_next = obstacles_at(world, now + 1)

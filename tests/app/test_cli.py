@@ -42,6 +42,8 @@ STEP_KEYS = {
     "n_valid",
     "n_spawn_points",
     "n_phantoms",
+    "intention",
+    "phantoms",
     "visible_area",
     "occluded_area",
     "fallback",
@@ -90,6 +92,14 @@ def test_run_writes_the_documented_json(tmp_path: Path) -> None:
         "btn",
     }
     assert any(s["n_spawn_points"] > 0 for s in doc["per_step"])
+    # Which phantoms were placed: on this straight street only pedestrians behind the
+    # parked cars (no turn ahead, no moving vehicle), one entry per phantom.
+    placed = [p for s in doc["per_step"] for p in s["phantoms"]]
+    assert placed and all(set(p) == {"kind", "source", "x", "y"} for p in placed)
+    assert {(p["kind"], p["source"]) for p in placed} == {("pedestrian", "static")}
+    assert all(len(s["phantoms"]) == s["n_phantoms"] for s in doc["per_step"])
+    assert {s["intention"] for s in doc["per_step"]} == {"straight"}
+    assert all(25.0 < p["x"] < 90.0 and -4.5 < p["y"] < 0.0 for p in placed)
 
 
 def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> None:
@@ -100,6 +110,7 @@ def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> 
     assert doc["collision"] is True and doc["collision_with"] == 201
     assert doc["occlusion"] is False
     assert doc["per_step"][-1]["chosen_metrics"] == {}
+    assert all(s["phantoms"] == [] for s in doc["per_step"])  # none without the module
 
 
 def test_sweep_prints_the_table_and_writes_runs(tmp_path: Path) -> None:
