@@ -171,8 +171,10 @@ class Spec:
     """The parameters of one scenario family (times in s, speeds in m/s, distances in m).
 
     The hidden road user reaches its conflict point with the ego's route (documented per
-    builder) at `hidden_time`, after waiting `hidden_delay` s at its start; the occluder
-    (a vehicle waiting at the intersection) creeps at `occluder_speed`.
+    builder) at `hidden_time`, after waiting `hidden_delay` s at its start, or, with
+    `hidden_start` (m along its line), after waiting there for as long as it takes to
+    arrive on time at `hidden_speed`; the occluder (a vehicle waiting at the
+    intersection) creeps at `occluder_speed`.
     """
 
     ego_start: float  # distance of the ego before the intersection box / street start
@@ -181,21 +183,25 @@ class Spec:
     hidden_speed: float
     hidden_time: float
     hidden_delay: float = 0.0
+    hidden_start: float | None = None
     occluder_speed: float = 0.0
 
 
 SPECS: dict[str, Spec] = {
-    # Hidden road users are quick (a cyclist at 6-8 m/s, a pedestrian running at 3 m/s):
-    # they emerge inside the ego's stopping distance unless it slowed down beforehand.
+    # Hidden road users move as fast as the phantoms that stand for them (the paper's
+    # cyclist at 5.0 m/s, pedestrian at 1.4 m/s): a faster one is a road user the method
+    # does not claim to cover. Each reaches its conflict point when the ego does, driving
+    # as it does in the clear variant. The pedestrians wait at the kerb (the start of
+    # their line) until they set off.
     "left-turn-cyclist": Spec(
         45.0, 7.6, 20.0, hidden_speed=5.0, hidden_time=6.6, occluder_speed=0.4
     ),
-    "left-turn-truck": Spec(45.0, 7.6, 20.0, hidden_speed=7.0, hidden_time=7.5, occluder_speed=0.5),
+    "left-turn-truck": Spec(45.0, 7.6, 20.0, hidden_speed=5.0, hidden_time=7.5, occluder_speed=0.5),
     "right-turn-pedestrian": Spec(
-        45.0, 7.6, 20.0, hidden_speed=3.0, hidden_time=8.4, hidden_delay=7.32
+        45.0, 7.6, 20.0, hidden_speed=1.4, hidden_time=8.4, hidden_start=0.0
     ),
     "parked-cars-pedestrian": Spec(
-        10.0, 8.0, 20.0, hidden_speed=3.0, hidden_time=4.8, hidden_delay=3.63
+        10.0, 8.0, 20.0, hidden_speed=1.4, hidden_time=4.8, hidden_start=0.0
     ),
 }
 
@@ -253,14 +259,11 @@ def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
 
 def _hidden_user(line, conflict, spec: Spec, k: int, kind, role, length, width) -> Obstacle:
     """The hidden road user (id 201) on `line`, passing `conflict` at spec.hidden_time."""
-    states = timed(
-        line,
-        _arc_length_at(line, conflict),
-        spec.hidden_time,
-        spec.hidden_speed,
-        spec.hidden_delay,
-        k,
-    )
+    s_conf = _arc_length_at(line, conflict)
+    delay = spec.hidden_delay
+    if spec.hidden_start is not None:
+        delay = spec.hidden_time - (s_conf - spec.hidden_start) / spec.hidden_speed
+    states = timed(line, s_conf, spec.hidden_time, spec.hidden_speed, delay, k)
     return mover(201, kind, role, length, width, states)
 
 

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-truck" date="2026-12-14">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-truck" date="2026-12-18">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -11214,14 +11214,14 @@
       <position>
         <point>
           <x>-4.3999999999</x>
-          <y>54.2</y>
+          <y>39.2</y>
         </point>
       </position>
       <orientation>
         <exact>-1.5707963267</exact>
       </orientation>
       <velocity>
-        <exact>7.0</exact>
+        <exact>5.0</exact>
       </velocity>
       <acceleration>
         <exact>0.0</exact>
@@ -11241,11 +11241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>53.5</y>
+            <y>38.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11261,11 +11261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>52.8000000000</y>
+            <y>38.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11281,11 +11281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>52.1</y>
+            <y>37.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11301,11 +11301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>51.4000000000</y>
+            <y>37.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11321,11 +11321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>50.7</y>
+            <y>36.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11341,11 +11341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>50.0</y>
+            <y>36.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11361,11 +11361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>49.3000000000</y>
+            <y>35.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11381,11 +11381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>48.6</y>
+            <y>35.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11401,11 +11401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>47.9000000000</y>
+            <y>34.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11421,11 +11421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>47.2</y>
+            <y>34.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11441,11 +11441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>46.5</y>
+            <y>33.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11461,11 +11461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>45.8000000000</y>
+            <y>33.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11481,11 +11481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>45.1</y>
+            <y>32.7</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11501,11 +11501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>44.4000000000</y>
+            <y>32.2</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11521,11 +11521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>43.7</y>
+            <y>31.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11541,11 +11541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>43.0000000000</y>
+            <y>31.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11561,11 +11561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>42.3000000000</y>
+            <y>30.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11581,11 +11581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>41.6000000000</y>
+            <y>30.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11601,11 +11601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>40.9000000000</y>
+            <y>29.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11621,11 +11621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>40.2000000000</y>
+            <y>29.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11641,11 +11641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>39.5000000000</y>
+            <y>28.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11661,11 +11661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>38.8000000000</y>
+            <y>28.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11681,11 +11681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>38.1000000000</y>
+            <y>27.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11701,11 +11701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>37.4000000000</y>
+            <y>27.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11721,11 +11721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>36.7000000000</y>
+            <y>26.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11741,11 +11741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>36.0000000000</y>
+            <y>26.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11761,11 +11761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>35.3000000000</y>
+            <y>25.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11781,11 +11781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>34.6000000000</y>
+            <y>25.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11801,11 +11801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>33.9000000000</y>
+            <y>24.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11821,11 +11821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>33.2000000000</y>
+            <y>24.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11841,11 +11841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>32.5000000000</y>
+            <y>23.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11861,11 +11861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>31.8000000000</y>
+            <y>23.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11881,11 +11881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>31.1000000000</y>
+            <y>22.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11901,11 +11901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>30.4000000000</y>
+            <y>22.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11921,11 +11921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>29.7000000000</y>
+            <y>21.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11941,11 +11941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>29.0000000000</y>
+            <y>21.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11961,11 +11961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>28.3000000000</y>
+            <y>20.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -11981,11 +11981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>27.6000000000</y>
+            <y>20.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12001,11 +12001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>26.9000000000</y>
+            <y>19.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12021,11 +12021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>26.2000000000</y>
+            <y>19.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12041,11 +12041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>25.5000000000</y>
+            <y>18.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12061,11 +12061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>24.8000000000</y>
+            <y>18.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12081,11 +12081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>24.1000000000</y>
+            <y>17.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12101,11 +12101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>23.4000000000</y>
+            <y>17.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12121,11 +12121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>22.7000000000</y>
+            <y>16.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12141,11 +12141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>22.0000000000</y>
+            <y>16.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12161,11 +12161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>21.3000000000</y>
+            <y>15.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12181,11 +12181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>20.6000000000</y>
+            <y>15.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12201,11 +12201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>19.9000000000</y>
+            <y>14.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12221,11 +12221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>19.2000000000</y>
+            <y>14.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12241,11 +12241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>18.5000000000</y>
+            <y>13.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12261,11 +12261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>17.8000000000</y>
+            <y>13.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12281,11 +12281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>17.1</y>
+            <y>12.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12301,11 +12301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>16.4</y>
+            <y>12.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12321,11 +12321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>15.6999999999</y>
+            <y>11.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12341,11 +12341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>14.9999999999</y>
+            <y>11.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12361,11 +12361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>14.2999999999</y>
+            <y>10.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12381,11 +12381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>13.5999999999</y>
+            <y>10.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12401,11 +12401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>12.8999999999</y>
+            <y>9.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12421,11 +12421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>12.1999999999</y>
+            <y>9.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12441,11 +12441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>11.4999999999</y>
+            <y>8.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12461,11 +12461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>10.7999999999</y>
+            <y>8.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12481,11 +12481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>10.0999999999</y>
+            <y>7.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12501,11 +12501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>9.3999999999</y>
+            <y>7.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12521,11 +12521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>8.6999999999</y>
+            <y>6.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12541,11 +12541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>7.9999999999</y>
+            <y>6.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12561,11 +12561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>7.2999999999</y>
+            <y>5.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12581,11 +12581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>6.5999999999</y>
+            <y>5.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12600,12 +12600,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>5.8999999999</y>
+            <x>-4.4</x>
+            <y>4.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12620,12 +12620,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>5.1999999999</y>
+            <x>-4.4</x>
+            <y>4.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12641,11 +12641,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>4.4999999999</y>
+            <y>3.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12661,11 +12661,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>3.7999999999</y>
+            <y>3.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12681,11 +12681,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>3.0999999999</y>
+            <y>2.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12701,11 +12701,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>2.3999999999</y>
+            <y>2.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12721,11 +12721,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>1.6999999999</y>
+            <y>1.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12741,11 +12741,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>0.9999999999</y>
+            <y>1.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12761,11 +12761,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>0.2999999999</y>
+            <y>0.7000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12781,11 +12781,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-0.4000000000</y>
+            <y>0.2000000000</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12801,11 +12801,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-1.1000000000</y>
+            <y>-0.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12821,11 +12821,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-1.8000000000</y>
+            <y>-0.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12840,12 +12840,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-2.5000000000</y>
+            <x>-4.4</x>
+            <y>-1.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12860,12 +12860,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-3.2000000000</y>
+            <x>-4.4</x>
+            <y>-1.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12881,11 +12881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-3.9000000000</y>
+            <y>-2.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12901,11 +12901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-4.6000000000</y>
+            <y>-2.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12921,11 +12921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-5.3000000000</y>
+            <y>-3.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12940,12 +12940,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-6.0000000000</y>
+            <x>-4.3999999999</x>
+            <y>-3.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12960,12 +12960,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-6.7000000000</y>
+            <x>-4.3999999999</x>
+            <y>-4.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -12980,12 +12980,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-7.4000000000</y>
+            <x>-4.3999999999</x>
+            <y>-4.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13000,12 +13000,12 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-8.1000000000</y>
+            <x>-4.3999999999</x>
+            <y>-5.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13021,11 +13021,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-8.8000000000</y>
+            <y>-5.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13041,11 +13041,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-9.5000000000</y>
+            <y>-6.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13061,11 +13061,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-10.2000000000</y>
+            <y>-6.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13081,11 +13081,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-10.9000000000</y>
+            <y>-7.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13101,11 +13101,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-11.6000000000</y>
+            <y>-7.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13121,11 +13121,11 @@
         <position>
           <point>
             <x>-4.4</x>
-            <y>-12.3000000000</y>
+            <y>-8.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13140,12 +13140,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-13.0000000000</y>
+            <x>-4.4</x>
+            <y>-8.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13160,12 +13160,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-13.7000000000</y>
+            <x>-4.4</x>
+            <y>-9.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13180,12 +13180,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-14.4000000000</y>
+            <x>-4.4</x>
+            <y>-9.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13200,12 +13200,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-15.1000000000</y>
+            <x>-4.4</x>
+            <y>-10.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13220,12 +13220,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-15.8000000000</y>
+            <x>-4.4</x>
+            <y>-10.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13240,12 +13240,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-16.5000000000</y>
+            <x>-4.4</x>
+            <y>-11.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13260,12 +13260,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-17.2000000000</y>
+            <x>-4.4</x>
+            <y>-11.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13280,12 +13280,12 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-17.9000000000</y>
+            <x>-4.4</x>
+            <y>-12.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13301,11 +13301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-18.6000000000</y>
+            <y>-12.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13321,11 +13321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-19.3000000000</y>
+            <y>-13.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13341,11 +13341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-20.0000000000</y>
+            <y>-13.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13361,11 +13361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-20.7000000000</y>
+            <y>-14.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13381,11 +13381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-21.4000000000</y>
+            <y>-14.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13401,11 +13401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-22.1000000000</y>
+            <y>-15.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13421,11 +13421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-22.8000000000</y>
+            <y>-15.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13441,11 +13441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-23.5000000000</y>
+            <y>-16.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13461,11 +13461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-24.2000000000</y>
+            <y>-16.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13481,11 +13481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-24.9000000000</y>
+            <y>-17.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13501,11 +13501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-25.6000000000</y>
+            <y>-17.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13521,11 +13521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-26.3000000000</y>
+            <y>-18.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13541,11 +13541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-27.0000000000</y>
+            <y>-18.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13561,11 +13561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-27.7000000000</y>
+            <y>-19.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13581,11 +13581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-28.4000000000</y>
+            <y>-19.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13601,11 +13601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-29.1000000000</y>
+            <y>-20.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13621,11 +13621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-29.8000000000</y>
+            <y>-20.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13641,11 +13641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-30.5000000000</y>
+            <y>-21.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13661,11 +13661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-31.2000000000</y>
+            <y>-21.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13681,11 +13681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-31.9000000000</y>
+            <y>-22.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13701,11 +13701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-32.6000000000</y>
+            <y>-22.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13721,11 +13721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-33.3000000000</y>
+            <y>-23.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13741,11 +13741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-34.0000000000</y>
+            <y>-23.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13761,11 +13761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-34.7000000000</y>
+            <y>-24.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13781,11 +13781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-35.4000000000</y>
+            <y>-24.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13801,11 +13801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-36.1000000000</y>
+            <y>-25.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13821,11 +13821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-36.8000000000</y>
+            <y>-25.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13841,11 +13841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-37.5000000000</y>
+            <y>-26.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13861,11 +13861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-38.2000000000</y>
+            <y>-26.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13881,11 +13881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-38.9000000000</y>
+            <y>-27.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13901,11 +13901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-39.6000000000</y>
+            <y>-27.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13921,11 +13921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-40.3000000000</y>
+            <y>-28.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13941,11 +13941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-41.0000000000</y>
+            <y>-28.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13961,11 +13961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-41.7000000000</y>
+            <y>-29.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -13981,11 +13981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-42.4000000000</y>
+            <y>-29.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14001,11 +14001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-43.1000000000</y>
+            <y>-30.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14021,11 +14021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-43.8000000000</y>
+            <y>-30.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14041,11 +14041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-44.5000000000</y>
+            <y>-31.2999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14061,11 +14061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-45.2000000000</y>
+            <y>-31.7999999999</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14081,11 +14081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-45.9000000000</y>
+            <y>-32.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14101,11 +14101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-46.6000000000</y>
+            <y>-32.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14121,11 +14121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-47.3000000000</y>
+            <y>-33.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14141,11 +14141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-48.0000000000</y>
+            <y>-33.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14161,11 +14161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-48.7000000000</y>
+            <y>-34.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14181,11 +14181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-49.4000000000</y>
+            <y>-34.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14201,11 +14201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-50.1000000000</y>
+            <y>-35.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14221,11 +14221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-50.8000000000</y>
+            <y>-35.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14241,11 +14241,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-51.5000000000</y>
+            <y>-36.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14261,11 +14261,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-52.2000000000</y>
+            <y>-36.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14281,11 +14281,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-52.9000000000</y>
+            <y>-37.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14301,11 +14301,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-53.6000000000</y>
+            <y>-37.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14321,11 +14321,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-54.3000000000</y>
+            <y>-38.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14341,11 +14341,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-55.0000000000</y>
+            <y>-38.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14361,11 +14361,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-55.7000000000</y>
+            <y>-39.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14381,11 +14381,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-56.4000000000</y>
+            <y>-39.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14401,11 +14401,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-57.1000000000</y>
+            <y>-40.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14421,11 +14421,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-57.8000000000</y>
+            <y>-40.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14441,11 +14441,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-58.5000000000</y>
+            <y>-41.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14461,11 +14461,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-59.2000000000</y>
+            <y>-41.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14481,11 +14481,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-59.9000000000</y>
+            <y>-42.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14501,11 +14501,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-60.6000000000</y>
+            <y>-42.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14521,11 +14521,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-61.3000000000</y>
+            <y>-43.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14541,11 +14541,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-62.0000000000</y>
+            <y>-43.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14561,11 +14561,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-62.7000000000</y>
+            <y>-44.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14581,11 +14581,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-63.4000000000</y>
+            <y>-44.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14601,11 +14601,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-64.1000000000</y>
+            <y>-45.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14621,11 +14621,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-64.8000000000</y>
+            <y>-45.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14641,11 +14641,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-65.5000000000</y>
+            <y>-46.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14661,11 +14661,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-66.2000000000</y>
+            <y>-46.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14681,11 +14681,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-66.9000000000</y>
+            <y>-47.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14701,11 +14701,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-67.6000000000</y>
+            <y>-47.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14721,11 +14721,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-68.3000000000</y>
+            <y>-48.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14741,11 +14741,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-69.0000000000</y>
+            <y>-48.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14761,11 +14761,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-69.7000000000</y>
+            <y>-49.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14781,11 +14781,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-70.4000000000</y>
+            <y>-49.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14801,11 +14801,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-71.1000000000</y>
+            <y>-50.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14821,11 +14821,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-71.8000000000</y>
+            <y>-50.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14841,11 +14841,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-72.5000000000</y>
+            <y>-51.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14861,11 +14861,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-73.2000000000</y>
+            <y>-51.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14881,11 +14881,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-73.9000000000</y>
+            <y>-52.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14901,11 +14901,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-74.6000000000</y>
+            <y>-52.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14921,11 +14921,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-75.3000000000</y>
+            <y>-53.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14941,11 +14941,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-76.0000000000</y>
+            <y>-53.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14961,11 +14961,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-76.7000000000</y>
+            <y>-54.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -14981,11 +14981,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-77.4000000000</y>
+            <y>-54.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15001,11 +15001,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-78.1000000000</y>
+            <y>-55.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15021,11 +15021,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-78.8000000000</y>
+            <y>-55.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15041,11 +15041,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-79.5000000000</y>
+            <y>-56.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15061,11 +15061,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-80.2000000000</y>
+            <y>-56.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15081,11 +15081,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-80.9000000000</y>
+            <y>-57.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15101,11 +15101,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-81.6000000000</y>
+            <y>-57.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15121,11 +15121,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-82.3000000000</y>
+            <y>-58.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15141,11 +15141,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-83.0000000000</y>
+            <y>-58.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15161,11 +15161,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-83.7000000000</y>
+            <y>-59.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15181,11 +15181,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-84.4000000000</y>
+            <y>-59.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15201,11 +15201,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-85.1000000000</y>
+            <y>-60.3</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>
@@ -15221,11 +15221,11 @@
         <position>
           <point>
             <x>-4.3999999999</x>
-            <y>-85.8000000000</y>
+            <y>-60.8</y>
           </point>
         </position>
         <velocity>
-          <exact>7.0</exact>
+          <exact>5.0</exact>
         </velocity>
         <orientation>
           <exact>-1.5707963267</exact>

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="parked-cars-pedestrian" date="2026-12-14">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="parked-cars-pedestrian" date="2026-12-18">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -2320,7 +2320,7 @@
       <position>
         <point>
           <x>52.5</x>
-          <y>-3.51</y>
+          <y>-3.5</y>
         </point>
       </position>
       <orientation>
@@ -2347,7 +2347,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2367,7 +2367,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2387,7 +2387,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2407,7 +2407,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2427,7 +2427,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2447,7 +2447,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2467,7 +2467,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2487,7 +2487,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2507,7 +2507,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2527,7 +2527,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2547,7 +2547,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2567,7 +2567,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2587,7 +2587,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2607,7 +2607,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2627,7 +2627,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2647,7 +2647,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2667,7 +2667,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2687,7 +2687,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2707,7 +2707,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2727,7 +2727,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2747,7 +2747,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2767,7 +2767,7 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.5</y>
           </point>
         </position>
         <velocity>
@@ -2777,7 +2777,7 @@
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>6.9999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -2787,17 +2787,17 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.43</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>6.9999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -2807,11 +2807,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.29</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2827,11 +2827,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.15</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2847,11 +2847,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-3.01</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2867,11 +2867,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.87</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2887,11 +2887,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.73</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2907,11 +2907,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.59</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2927,11 +2927,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.45</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2947,11 +2947,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.31</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2967,11 +2967,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.17</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -2987,11 +2987,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-2.0300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3007,11 +3007,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-1.8900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3027,11 +3027,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-1.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3047,17 +3047,17 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.51</y>
+            <y>-1.6100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>15.0</exact>
+          <exact>0.0</exact>
         </acceleration>
       </state>
       <state>
@@ -3067,17 +3067,17 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.36</y>
+            <y>-1.4700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>15.0</exact>
+          <exact>0.0</exact>
         </acceleration>
       </state>
       <state>
@@ -3087,11 +3087,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-3.0599999999</y>
+            <y>-1.3300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3107,11 +3107,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.76</y>
+            <y>-1.1900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3127,11 +3127,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.4599999999</y>
+            <y>-1.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3147,11 +3147,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-2.1599999999</y>
+            <y>-0.9100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3167,11 +3167,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.8599999999</y>
+            <y>-0.77</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3187,11 +3187,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.5599999999</y>
+            <y>-0.6299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3207,11 +3207,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-1.2599999999</y>
+            <y>-0.4899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3227,11 +3227,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.9599999999</y>
+            <y>-0.3499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3247,11 +3247,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.6599999999</y>
+            <y>-0.2099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3267,11 +3267,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.3599999999</y>
+            <y>-0.0699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3287,11 +3287,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>-0.0599999999</y>
+            <y>0.0700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3307,11 +3307,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.2400000000</y>
+            <y>0.2100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3327,11 +3327,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.54</y>
+            <y>0.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3347,11 +3347,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>0.8399999999</y>
+            <y>0.4900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3367,11 +3367,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.1399999999</y>
+            <y>0.6300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3387,11 +3387,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.4399999999</y>
+            <y>0.7700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3407,11 +3407,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>1.7399999999</y>
+            <y>0.9100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3427,11 +3427,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.0399999999</y>
+            <y>1.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3447,11 +3447,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.3399999999</y>
+            <y>1.1899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3467,11 +3467,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.6399999999</y>
+            <y>1.3299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3487,11 +3487,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>2.9399999999</y>
+            <y>1.4699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3507,11 +3507,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.2399999999</y>
+            <y>1.6099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3527,11 +3527,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.5399999999</y>
+            <y>1.7499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3547,11 +3547,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>3.8399999999</y>
+            <y>1.8899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3567,11 +3567,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.1399999999</y>
+            <y>2.0299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3587,11 +3587,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.4399999999</y>
+            <y>2.1699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3607,11 +3607,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>4.7399999999</y>
+            <y>2.3099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3627,11 +3627,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.0399999999</y>
+            <y>2.4499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3647,11 +3647,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.34</y>
+            <y>2.5899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3667,11 +3667,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.6400000000</y>
+            <y>2.7299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3687,11 +3687,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>5.9400000000</y>
+            <y>2.8699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3707,11 +3707,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.2400000000</y>
+            <y>3.0099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3727,11 +3727,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.5400000000</y>
+            <y>3.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3747,11 +3747,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>6.8400000000</y>
+            <y>3.2899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3767,11 +3767,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.1400000000</y>
+            <y>3.4299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3787,11 +3787,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.4400000000</y>
+            <y>3.5699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3807,11 +3807,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>7.7400000000</y>
+            <y>3.7099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3827,11 +3827,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.0400000000</y>
+            <y>3.8499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3847,11 +3847,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.3400000000</y>
+            <y>3.9899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3867,11 +3867,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.6400000000</y>
+            <y>4.1299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3887,11 +3887,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>8.9400000000</y>
+            <y>4.2699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3907,11 +3907,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.2400000000</y>
+            <y>4.4099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3927,11 +3927,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.5400000000</y>
+            <y>4.5499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3947,11 +3947,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>9.8400000000</y>
+            <y>4.6899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3967,11 +3967,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.1400000000</y>
+            <y>4.8299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -3987,11 +3987,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.4400000000</y>
+            <y>4.9699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4007,11 +4007,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>10.7400000000</y>
+            <y>5.1099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4027,11 +4027,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.0400000000</y>
+            <y>5.2499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4047,11 +4047,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.3400000000</y>
+            <y>5.3899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4067,11 +4067,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.6400000000</y>
+            <y>5.5299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4087,11 +4087,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>11.9400000000</y>
+            <y>5.6699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4107,11 +4107,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.2400000000</y>
+            <y>5.8099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4127,11 +4127,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.5400000000</y>
+            <y>5.9499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4147,11 +4147,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>12.8400000000</y>
+            <y>6.0899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4167,11 +4167,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.1400000000</y>
+            <y>6.2299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4187,11 +4187,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.4400000000</y>
+            <y>6.3699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4207,11 +4207,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>13.7400000000</y>
+            <y>6.51</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4227,11 +4227,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.0400000000</y>
+            <y>6.65</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4247,11 +4247,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.3400000000</y>
+            <y>6.7900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4267,11 +4267,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.6400000000</y>
+            <y>6.9300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4287,11 +4287,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>14.9400000000</y>
+            <y>7.0700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4307,11 +4307,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.2400000000</y>
+            <y>7.2100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4327,11 +4327,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.5400000000</y>
+            <y>7.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4347,11 +4347,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>15.8400000000</y>
+            <y>7.4900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4367,11 +4367,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.1400000000</y>
+            <y>7.6300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4387,11 +4387,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.4400000000</y>
+            <y>7.7700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4407,11 +4407,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>16.7400000000</y>
+            <y>7.9100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4427,11 +4427,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.0400000000</y>
+            <y>8.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4447,11 +4447,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.3400000000</y>
+            <y>8.1900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4467,11 +4467,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.6400000000</y>
+            <y>8.3300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4487,11 +4487,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>17.9400000000</y>
+            <y>8.4700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4507,11 +4507,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.2400000000</y>
+            <y>8.6100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4527,11 +4527,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.5400000000</y>
+            <y>8.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4547,11 +4547,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>18.8400000000</y>
+            <y>8.8900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4567,11 +4567,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.1400000000</y>
+            <y>9.0300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4587,11 +4587,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.4400000000</y>
+            <y>9.1700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4607,11 +4607,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>19.7400000000</y>
+            <y>9.3100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4627,11 +4627,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.0400000000</y>
+            <y>9.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4647,11 +4647,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.3400000000</y>
+            <y>9.5900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4667,11 +4667,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.6400000000</y>
+            <y>9.7300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4687,11 +4687,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>20.9400000000</y>
+            <y>9.8700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4707,11 +4707,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.2400000000</y>
+            <y>10.0100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4727,11 +4727,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.5400000000</y>
+            <y>10.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4747,11 +4747,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>21.8400000000</y>
+            <y>10.2900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4767,11 +4767,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.1400000000</y>
+            <y>10.4300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4787,11 +4787,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.4400000000</y>
+            <y>10.5700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4807,11 +4807,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>22.7400000000</y>
+            <y>10.7100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4827,11 +4827,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.0400000000</y>
+            <y>10.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4847,11 +4847,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.3400000000</y>
+            <y>10.9900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4867,11 +4867,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.6400000000</y>
+            <y>11.1300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4887,11 +4887,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>23.9400000000</y>
+            <y>11.2700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4907,11 +4907,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.2400000000</y>
+            <y>11.4100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4927,11 +4927,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.5400000000</y>
+            <y>11.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4947,11 +4947,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>24.8400000000</y>
+            <y>11.6900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4967,11 +4967,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.1400000000</y>
+            <y>11.8300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -4987,11 +4987,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.4400000000</y>
+            <y>11.9700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5007,11 +5007,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>25.7400000000</y>
+            <y>12.1100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5027,11 +5027,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.0400000000</y>
+            <y>12.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5047,11 +5047,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.3400000000</y>
+            <y>12.3900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5067,11 +5067,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.6400000000</y>
+            <y>12.5300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5087,11 +5087,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>26.9400000000</y>
+            <y>12.6700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5107,11 +5107,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.2400000000</y>
+            <y>12.8100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5127,11 +5127,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.5400000000</y>
+            <y>12.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5147,11 +5147,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>27.8400000000</y>
+            <y>13.0900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5167,11 +5167,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.1400000000</y>
+            <y>13.2300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5187,11 +5187,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.4400000000</y>
+            <y>13.3700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5207,11 +5207,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>28.7400000000</y>
+            <y>13.5100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5227,11 +5227,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.0400000000</y>
+            <y>13.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5247,11 +5247,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.3400000000</y>
+            <y>13.7900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5267,11 +5267,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.6400000000</y>
+            <y>13.9300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5287,11 +5287,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>29.9400000000</y>
+            <y>14.0700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5307,11 +5307,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.2400000000</y>
+            <y>14.2100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5327,11 +5327,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.5400000000</y>
+            <y>14.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5347,11 +5347,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>30.8400000000</y>
+            <y>14.4900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5367,11 +5367,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.1400000000</y>
+            <y>14.6300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5387,11 +5387,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.4400000000</y>
+            <y>14.7700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5407,11 +5407,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>31.7400000000</y>
+            <y>14.9100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5427,11 +5427,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.0400000000</y>
+            <y>15.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5447,11 +5447,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.3400000000</y>
+            <y>15.1900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5467,11 +5467,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.6400000000</y>
+            <y>15.3300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5487,11 +5487,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>32.9400000000</y>
+            <y>15.4700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5507,11 +5507,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.2400000000</y>
+            <y>15.6100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5527,11 +5527,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.5400000000</y>
+            <y>15.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5547,11 +5547,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>33.84</y>
+            <y>15.8900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5567,11 +5567,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.14</y>
+            <y>16.0300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5587,11 +5587,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.44</y>
+            <y>16.1700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5607,11 +5607,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>34.7399999999</y>
+            <y>16.3100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5627,11 +5627,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.0399999999</y>
+            <y>16.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5647,11 +5647,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.3399999999</y>
+            <y>16.5900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5667,11 +5667,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.6399999999</y>
+            <y>16.7300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5687,11 +5687,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>35.9399999999</y>
+            <y>16.8700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5707,11 +5707,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.2399999999</y>
+            <y>17.0100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5727,11 +5727,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.5399999999</y>
+            <y>17.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5747,11 +5747,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>36.8399999999</y>
+            <y>17.2900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5767,11 +5767,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.1399999999</y>
+            <y>17.4300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5787,11 +5787,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.4399999999</y>
+            <y>17.5700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5807,11 +5807,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>37.7399999999</y>
+            <y>17.7100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5827,11 +5827,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.0399999999</y>
+            <y>17.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5847,11 +5847,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.3399999999</y>
+            <y>17.9900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5867,11 +5867,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.6399999999</y>
+            <y>18.1300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5887,11 +5887,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>38.9399999999</y>
+            <y>18.2700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5907,11 +5907,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.2399999999</y>
+            <y>18.4100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5927,11 +5927,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.5399999999</y>
+            <y>18.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5947,11 +5947,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>39.8399999999</y>
+            <y>18.6900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5967,11 +5967,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.1399999999</y>
+            <y>18.8300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -5987,11 +5987,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.4399999999</y>
+            <y>18.9700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6007,11 +6007,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>40.7399999999</y>
+            <y>19.1100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6027,11 +6027,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.0399999999</y>
+            <y>19.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6047,11 +6047,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.3399999999</y>
+            <y>19.3900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6067,11 +6067,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.6399999999</y>
+            <y>19.5300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6087,11 +6087,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>41.9399999999</y>
+            <y>19.6700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6107,11 +6107,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.2399999999</y>
+            <y>19.8100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6127,11 +6127,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.5399999999</y>
+            <y>19.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6147,11 +6147,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>42.8399999999</y>
+            <y>20.0900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6167,11 +6167,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.1399999999</y>
+            <y>20.2300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6187,11 +6187,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.4399999999</y>
+            <y>20.3700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6207,11 +6207,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>43.7399999999</y>
+            <y>20.5100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6227,11 +6227,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.0399999999</y>
+            <y>20.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6247,11 +6247,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.3399999999</y>
+            <y>20.7900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6267,11 +6267,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.6399999999</y>
+            <y>20.9300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6287,11 +6287,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>44.9399999999</y>
+            <y>21.0700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6307,11 +6307,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>45.2399999999</y>
+            <y>21.2100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -6327,11 +6327,11 @@
         <position>
           <point>
             <x>52.5</x>
-            <y>45.5399999999</y>
+            <y>21.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>

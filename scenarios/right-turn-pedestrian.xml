@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="right-turn-pedestrian" date="2026-12-14">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="right-turn-pedestrian" date="2026-12-18">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -7176,7 +7176,7 @@
       <position>
         <point>
           <x>10.25</x>
-          <y>-4.99</y>
+          <y>-5.0</y>
         </point>
       </position>
       <orientation>
@@ -7203,7 +7203,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7223,7 +7223,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7243,7 +7243,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7263,7 +7263,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7283,7 +7283,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7303,7 +7303,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7323,7 +7323,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7343,7 +7343,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7363,7 +7363,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7383,7 +7383,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7403,7 +7403,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7423,7 +7423,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7443,7 +7443,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7463,7 +7463,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7483,7 +7483,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7503,7 +7503,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7523,7 +7523,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7543,7 +7543,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7563,7 +7563,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7583,7 +7583,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7603,7 +7603,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7623,7 +7623,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7643,7 +7643,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7663,7 +7663,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7683,7 +7683,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7703,7 +7703,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7723,7 +7723,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7743,7 +7743,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7763,7 +7763,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7783,7 +7783,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7803,7 +7803,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7823,7 +7823,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7843,7 +7843,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7863,7 +7863,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7883,7 +7883,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7903,7 +7903,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7923,7 +7923,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7943,7 +7943,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7963,7 +7963,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -7983,7 +7983,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8003,7 +8003,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8023,7 +8023,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8043,7 +8043,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8063,7 +8063,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8083,7 +8083,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8103,7 +8103,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8123,7 +8123,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8143,7 +8143,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8163,7 +8163,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8183,7 +8183,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8203,7 +8203,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8223,7 +8223,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8243,7 +8243,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8263,7 +8263,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8283,7 +8283,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8303,7 +8303,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8323,7 +8323,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8343,7 +8343,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8363,7 +8363,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8383,7 +8383,7 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -8393,7 +8393,7 @@
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>6.9999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8403,17 +8403,17 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.93</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>0.0</exact>
+          <exact>6.9999999999</exact>
         </acceleration>
       </state>
       <state>
@@ -8423,11 +8423,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.79</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8443,11 +8443,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.65</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8463,11 +8463,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.51</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8483,11 +8483,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.37</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8503,11 +8503,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.23</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8523,11 +8523,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-4.09</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8543,11 +8543,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.95</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8563,11 +8563,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.81</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8583,11 +8583,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.67</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8603,11 +8603,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.5300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8623,11 +8623,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.3900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8643,17 +8643,17 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.99</y>
+            <y>-3.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>0.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>15.0</exact>
+          <exact>0.0</exact>
         </acceleration>
       </state>
       <state>
@@ -8663,17 +8663,17 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.8400000000</y>
+            <y>-3.1100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
         </orientation>
         <acceleration>
-          <exact>15.0</exact>
+          <exact>0.0</exact>
         </acceleration>
       </state>
       <state>
@@ -8683,11 +8683,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.5400000000</y>
+            <y>-2.9700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8703,11 +8703,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-4.24</y>
+            <y>-2.8300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8723,11 +8723,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-3.9400000000</y>
+            <y>-2.6900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8743,11 +8743,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-3.6400000000</y>
+            <y>-2.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8763,11 +8763,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-3.3400000000</y>
+            <y>-2.41</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8783,11 +8783,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-3.04</y>
+            <y>-2.27</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8803,11 +8803,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-2.74</y>
+            <y>-2.13</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8823,11 +8823,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-2.44</y>
+            <y>-1.9899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8843,11 +8843,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-2.14</y>
+            <y>-1.8499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8863,11 +8863,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-1.8400000000</y>
+            <y>-1.7099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8883,11 +8883,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-1.5400000000</y>
+            <y>-1.5699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8903,11 +8903,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-1.2400000000</y>
+            <y>-1.4299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8923,11 +8923,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-0.9400000000</y>
+            <y>-1.2899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8943,11 +8943,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-0.6400000000</y>
+            <y>-1.1499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8963,11 +8963,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-0.3400000000</y>
+            <y>-1.0099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -8983,11 +8983,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>-0.0400000000</y>
+            <y>-0.8699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9003,11 +9003,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>0.2599999999</y>
+            <y>-0.7299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9023,11 +9023,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>0.5599999999</y>
+            <y>-0.5899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9043,11 +9043,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>0.8599999999</y>
+            <y>-0.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9063,11 +9063,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>1.1599999999</y>
+            <y>-0.3100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9083,11 +9083,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>1.4599999999</y>
+            <y>-0.1700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9103,11 +9103,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>1.7599999999</y>
+            <y>-0.0300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9123,11 +9123,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>2.0599999999</y>
+            <y>0.1099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9143,11 +9143,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>2.3599999999</y>
+            <y>0.2499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9163,11 +9163,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>2.6599999999</y>
+            <y>0.3899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9183,11 +9183,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>2.9599999999</y>
+            <y>0.5299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9203,11 +9203,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>3.2599999999</y>
+            <y>0.6699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9223,11 +9223,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>3.5599999999</y>
+            <y>0.8099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9243,11 +9243,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>3.8599999999</y>
+            <y>0.9499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9263,11 +9263,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>4.16</y>
+            <y>1.0899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9283,11 +9283,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>4.4600000000</y>
+            <y>1.2299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9303,11 +9303,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>4.7600000000</y>
+            <y>1.3699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9323,11 +9323,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>5.0600000000</y>
+            <y>1.5099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9343,11 +9343,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>5.3600000000</y>
+            <y>1.6499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9363,11 +9363,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>5.6600000000</y>
+            <y>1.7899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9383,11 +9383,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>5.9600000000</y>
+            <y>1.9299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9403,11 +9403,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>6.2600000000</y>
+            <y>2.0699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9423,11 +9423,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>6.5600000000</y>
+            <y>2.2099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9443,11 +9443,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>6.8600000000</y>
+            <y>2.3499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9463,11 +9463,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>7.1600000000</y>
+            <y>2.4899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9483,11 +9483,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>7.4600000000</y>
+            <y>2.6299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9503,11 +9503,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>7.7600000000</y>
+            <y>2.7699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9523,11 +9523,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>8.0600000000</y>
+            <y>2.9099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9543,11 +9543,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>8.3600000000</y>
+            <y>3.0499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9563,11 +9563,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>8.6600000000</y>
+            <y>3.1899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9583,11 +9583,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>8.9600000000</y>
+            <y>3.3299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9603,11 +9603,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>9.2600000000</y>
+            <y>3.4699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9623,11 +9623,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>9.5600000000</y>
+            <y>3.6099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9643,11 +9643,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>9.8600000000</y>
+            <y>3.7499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9663,11 +9663,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>10.1600000000</y>
+            <y>3.8899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9683,11 +9683,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>10.4600000000</y>
+            <y>4.0299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9703,11 +9703,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>10.7600000000</y>
+            <y>4.1699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9723,11 +9723,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>11.0600000000</y>
+            <y>4.3099999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9743,11 +9743,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>11.3600000000</y>
+            <y>4.4499999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9763,11 +9763,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>11.6600000000</y>
+            <y>4.5899999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9783,11 +9783,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>11.9600000000</y>
+            <y>4.7299999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9803,11 +9803,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>12.2600000000</y>
+            <y>4.8699999999</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9823,11 +9823,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>12.5600000000</y>
+            <y>5.01</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9843,11 +9843,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>12.8600000000</y>
+            <y>5.15</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9863,11 +9863,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>13.1600000000</y>
+            <y>5.2900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9883,11 +9883,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>13.4600000000</y>
+            <y>5.4300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9903,11 +9903,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>13.7600000000</y>
+            <y>5.5700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9923,11 +9923,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>14.0600000000</y>
+            <y>5.7100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9943,11 +9943,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>14.3600000000</y>
+            <y>5.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9963,11 +9963,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>14.6600000000</y>
+            <y>5.9900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -9983,11 +9983,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>14.9600000000</y>
+            <y>6.1300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10003,11 +10003,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>15.2600000000</y>
+            <y>6.2700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10023,11 +10023,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>15.5600000000</y>
+            <y>6.4100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10043,11 +10043,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>15.8600000000</y>
+            <y>6.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10063,11 +10063,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>16.1600000000</y>
+            <y>6.6900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10083,11 +10083,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>16.4600000000</y>
+            <y>6.8300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10103,11 +10103,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>16.7600000000</y>
+            <y>6.9700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10123,11 +10123,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>17.0600000000</y>
+            <y>7.1100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10143,11 +10143,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>17.3600000000</y>
+            <y>7.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10163,11 +10163,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>17.6600000000</y>
+            <y>7.3900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10183,11 +10183,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>17.9600000000</y>
+            <y>7.5300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10203,11 +10203,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>18.2600000000</y>
+            <y>7.6700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10223,11 +10223,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>18.5600000000</y>
+            <y>7.8100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10243,11 +10243,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>18.8600000000</y>
+            <y>7.9500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10263,11 +10263,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>19.1600000000</y>
+            <y>8.0900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10283,11 +10283,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>19.4600000000</y>
+            <y>8.2300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10303,11 +10303,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>19.7600000000</y>
+            <y>8.3700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10323,11 +10323,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>20.0600000000</y>
+            <y>8.5100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10343,11 +10343,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>20.3600000000</y>
+            <y>8.6500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10363,11 +10363,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>20.6600000000</y>
+            <y>8.7900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10383,11 +10383,11 @@
         <position>
           <point>
             <x>10.25</x>
-            <y>20.9600000000</y>
+            <y>8.9300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10402,12 +10402,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>21.2600000000</y>
+            <x>10.25</x>
+            <y>9.0700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10422,12 +10422,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>21.5600000000</y>
+            <x>10.25</x>
+            <y>9.2100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10442,12 +10442,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>21.8600000000</y>
+            <x>10.25</x>
+            <y>9.3500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10462,12 +10462,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>22.1600000000</y>
+            <x>10.25</x>
+            <y>9.4900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10482,12 +10482,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>22.4600000000</y>
+            <x>10.25</x>
+            <y>9.6300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10502,12 +10502,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>22.7600000000</y>
+            <x>10.25</x>
+            <y>9.7700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10522,12 +10522,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>23.0600000000</y>
+            <x>10.25</x>
+            <y>9.9100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10542,12 +10542,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>23.3600000000</y>
+            <x>10.25</x>
+            <y>10.0500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10562,12 +10562,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>23.6600000000</y>
+            <x>10.25</x>
+            <y>10.1900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10582,12 +10582,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>23.9600000000</y>
+            <x>10.25</x>
+            <y>10.3300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10602,12 +10602,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>24.2600000000</y>
+            <x>10.25</x>
+            <y>10.4700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10622,12 +10622,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>24.5600000000</y>
+            <x>10.25</x>
+            <y>10.6100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10642,12 +10642,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>24.8600000000</y>
+            <x>10.25</x>
+            <y>10.7500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10662,12 +10662,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>25.1600000000</y>
+            <x>10.25</x>
+            <y>10.8900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10682,12 +10682,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>25.4600000000</y>
+            <x>10.25</x>
+            <y>11.0300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10702,12 +10702,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>25.7600000000</y>
+            <x>10.25</x>
+            <y>11.1700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10722,12 +10722,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>26.0600000000</y>
+            <x>10.25</x>
+            <y>11.3100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10742,12 +10742,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>26.3600000000</y>
+            <x>10.25</x>
+            <y>11.4500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10762,12 +10762,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>26.6600000000</y>
+            <x>10.25</x>
+            <y>11.5900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10782,12 +10782,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>26.9600000000</y>
+            <x>10.25</x>
+            <y>11.7300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10802,12 +10802,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>27.2600000000</y>
+            <x>10.25</x>
+            <y>11.8700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10822,12 +10822,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>27.5600000000</y>
+            <x>10.25</x>
+            <y>12.0100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10842,12 +10842,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>27.8600000000</y>
+            <x>10.25</x>
+            <y>12.1500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10862,12 +10862,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>28.1600000000</y>
+            <x>10.25</x>
+            <y>12.2900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10882,12 +10882,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>28.4600000000</y>
+            <x>10.25</x>
+            <y>12.4300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10902,12 +10902,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>28.7600000000</y>
+            <x>10.25</x>
+            <y>12.5700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10922,12 +10922,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>29.0600000000</y>
+            <x>10.25</x>
+            <y>12.7100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10942,12 +10942,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>29.3600000000</y>
+            <x>10.25</x>
+            <y>12.8500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10962,12 +10962,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>29.6600000000</y>
+            <x>10.25</x>
+            <y>12.9900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -10982,12 +10982,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>29.9600000000</y>
+            <x>10.25</x>
+            <y>13.1300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11002,12 +11002,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>30.2600000000</y>
+            <x>10.25</x>
+            <y>13.2700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11022,12 +11022,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>30.5600000000</y>
+            <x>10.25</x>
+            <y>13.4100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11042,12 +11042,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>30.8600000000</y>
+            <x>10.25</x>
+            <y>13.5500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11062,12 +11062,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>31.1600000000</y>
+            <x>10.25</x>
+            <y>13.6900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11082,12 +11082,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>31.4600000000</y>
+            <x>10.25</x>
+            <y>13.8300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11102,12 +11102,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>31.7600000000</y>
+            <x>10.25</x>
+            <y>13.9700000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11122,12 +11122,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>32.06</y>
+            <x>10.25</x>
+            <y>14.1100000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11142,12 +11142,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>32.36</y>
+            <x>10.25</x>
+            <y>14.2500000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11162,12 +11162,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>32.66</y>
+            <x>10.25</x>
+            <y>14.3900000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>
@@ -11182,12 +11182,12 @@
         </time>
         <position>
           <point>
-            <x>10.2500000000</x>
-            <y>32.9599999999</y>
+            <x>10.25</x>
+            <y>14.5300000000</y>
           </point>
         </position>
         <velocity>
-          <exact>3.0</exact>
+          <exact>1.4</exact>
         </velocity>
         <orientation>
           <exact>1.5707963267</exact>

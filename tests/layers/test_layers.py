@@ -22,7 +22,8 @@ def run():
     from occluscope.core.simulation import SimConfig, simulate
     from occluscope.scenarios.generate import build
 
-    return simulate(build("left-turn-cyclist"), SimConfig(max_time=2.5))
+    # 3 s: long enough for the phantom cyclist behind the waiting car (from 2.6 s on)
+    return simulate(build("left-turn-cyclist"), SimConfig(max_time=3.0))
 
 
 def by_name(ds):
@@ -136,8 +137,7 @@ def test_uncertainty_is_two_sigma_and_grows():
 
 def test_phantom_ellipses_along_horizon(run):
     frames = [f for f in run.frames if f.predictions.n]
-    if not frames:
-        pytest.skip("no phantoms in this short run")
+    assert frames, "the run places a phantom cyclist behind the waiting car"
     f = frames[0]
     ell = by_name(frame_drawables(f, run.config)["phantoms"])["phantoms/uncertainty"]
     assert len(ell.xy) > 0
