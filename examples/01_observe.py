@@ -35,14 +35,8 @@ print(obs.spawn.labels(), obs.predictions.x.shape)  # phantoms, (P, T) predicted
 # score your planner's candidates, (N, T) arrays on the prediction time grid
 t = obs.predictions.t
 v = np.linspace(0.0, 8.0, 9)[:, None] * np.ones_like(t)  # nine constant-speed candidates
-trajs = TrajectoryBatch(
-    t=t,
-    x=np.full_like(v, ego.x),
-    y=ego.y + v * t,
-    heading=np.full_like(v, ego.heading),
-    v=v,
-    a=np.zeros_like(v),
-)
+x, y, heading, _, _ = ref.sample(obs.ego_s + v * t)  # along the reference path
+trajs = TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=np.zeros_like(v))
 table = evaluate(trajs, obs.predictions, EgoParams())
 verdict = judge(table, Thresholds(risk=0.01, dce=1.0))
 print(verdict.valid)  # which candidates pass

@@ -104,7 +104,7 @@ def test_run_writes_the_documented_json(tmp_path: Path) -> None:
 
 def test_run_of_a_collision_exits_1_and_records_the_obstacle(tmp_path: Path) -> None:
     out = tmp_path / "run.json"
-    r = cli("run", "parked-cars-pedestrian", "--no-occlusion", "--json", str(out))
+    r = cli("run", "left-turn-cyclist", "--no-occlusion", "--json", str(out))
     assert r.returncode == 1
     doc = json.loads(out.read_text())
     assert doc["collision"] is True and doc["collision_with"] == 201
