@@ -34,7 +34,7 @@ from .planner import Decision, Reasons
 from .route import LaneOffsets, ReferencePath, reference_path_for
 from .sensor import BoundaryView, Shadows, Visibility
 from .shapes import rectangle
-from .spawn import SpawnPoints
+from .spawn import Intention, SpawnPoints
 from .types import EgoParams, EgoState, ObstacleSet, PhantomPredictions, TrajectoryBatch
 from .world import World
 
@@ -83,7 +83,9 @@ class Frame:
     into candidates; fallback: no candidate passed, braking was chosen; events: what
     happened at this step (core.events); timings: ms per stage; fallback_kind /
     fallback_reason: which fallback the planner took and why; zones: the conflict zones
-    it kept out of (where it must not come to rest), None if it used none.
+    it kept out of (where it must not come to rest), None if it used none; intention: what the
+    ego was about to do (straight on, turning left or right), which decides the blind
+    spots searched.
     """
 
     step: int
@@ -112,6 +114,7 @@ class Frame:
     fallback_kind: str | None = None
     fallback_reason: str = ""
     zones: ConflictZones | None = None
+    intention: Intention = Intention.STRAIGHT
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -514,6 +517,7 @@ def steps(
             fallback_kind=dec.fallback_kind,
             fallback_reason=dec.fallback_reason,
             zones=dec.zones,
+            intention=obs.intention,
         )
         nxt = advance(ego, dec.candidates, dec.chosen, dt)
         gt_next = world.obstacles_at(p.time + (k + 1) * dt)
