@@ -163,7 +163,7 @@ def _dispatch(args) -> int:
 
         return cmd_sweep(args)
     if args.command == "serve":
-        from .server import cmd_serve
+        from .inspector import cmd_serve
 
         return cmd_serve(args)
     if args.command == "bench":

@@ -38,6 +38,7 @@ INFEASIBLE = hex_color("B0B0B0")
 COLLIDING = hex_color("7D3C98")
 CHOSEN = hex_color("000000")
 GOAL = hex_color("A2AD00")
+PICKED = hex_color("FFD400")  # the candidate picked in the inspector
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from inspectkit import critical_step
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -84,22 +85,12 @@ def _type_into(page, label: str, value: str) -> None:
     box.press("Enter")
 
 
-@pytest.fixture(scope="module")
-def served():
-    from occluscope.app.server import Inspector
-
-    insp = Inspector("right-turn-pedestrian", port=0, max_time=6.0, limits={"harm": 1.0})
-    try:
-        assert insp.wait_idle(180), insp.h_status.content
-        yield insp
-    finally:
-        insp.close()
+INSPECTOR = {"scenario": "right-turn-pedestrian", "max_time": 6.0, "limits": {"harm": 1.0}}
 
 
-def test_page_scene_threshold_and_timestep(served):
+def test_page_scene_threshold_and_timestep(insp):
     from playwright.sync_api import sync_playwright
 
-    insp = served
     t_start = time.monotonic()
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
@@ -116,14 +107,12 @@ def test_page_scene_threshold_and_timestep(served):
             assert green > 0.002, f"visible-area colour covers only {green:.4%} of the canvas"
 
             # A stricter threshold changes the shown count of valid trajectories.
-            from test_server import critical_step
-
             k = critical_step(insp)
             _type_into(page, "Timestep", str(k))
             deadline = time.monotonic() + 15
-            while insp.step != k and time.monotonic() < deadline:
+            while insp.page.step != k and time.monotonic() < deadline:
                 time.sleep(0.1)
-            assert insp.step == k
+            assert insp.page.step == k
             before = _valid_count(page)
             _type_into(page, "cp max", "0")
             page.get_by_label("Limit cp").check()
@@ -137,13 +126,13 @@ def test_page_scene_threshold_and_timestep(served):
             # Moving the timestep moves the ego (server-side pose and pixels on screen).
             assert insp.wait_idle(120)
             a = _stable_canvas(page, 20)
-            xy0 = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
-            _type_into(page, "Timestep", str(max(insp._n_frames() - 1, 1)))
+            xy0 = np.asarray(insp.page.scene.sink._handles["ego/body"][0].batched_positions)[0, :2]
+            _type_into(page, "Timestep", str(max(insp.page.n_frames() - 1, 1)))
             deadline = time.monotonic() + 15
-            while insp.step == k and time.monotonic() < deadline:
+            while insp.page.step == k and time.monotonic() < deadline:
                 time.sleep(0.1)
-            insp.refresh(wait=True)  # the drawing thread may still be on it
-            xy1 = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
+            insp.page.refresh(wait=True)  # the drawing thread may still be on it
+            xy1 = np.asarray(insp.page.scene.sink._handles["ego/body"][0].batched_positions)[0, :2]
             assert np.linalg.norm(xy1 - xy0) > 1.0
             b = _stable_canvas(page, 20)
             changed = np.any(np.abs(a - b) > 30, axis=-1).mean()
@@ -154,20 +143,20 @@ def test_page_scene_threshold_and_timestep(served):
             page.get_by_text(re.compile(r"cp max: -5 is outside 0\.\.1")).first.wait_for(
                 timeout=15_000
             )
-            assert insp.h_value["cp"].value == 0.0
+            assert insp.page.panel.h_value["cp"].value == 0.0
 
             # With "Camera follows ego" the browser's camera is centred on the ego.
             page.get_by_role("tab", name="Layers").click()
             page.get_by_label("Camera follows ego").check()
             deadline = time.monotonic() + 15
-            while not insp.follow and time.monotonic() < deadline:
+            while not insp.page.follow and time.monotonic() < deadline:
                 time.sleep(0.1)
             _type_into(page, "Timestep", "0")
             deadline = time.monotonic() + 15
-            while insp.step != 0 and time.monotonic() < deadline:
+            while insp.page.step != 0 and time.monotonic() < deadline:
                 time.sleep(0.1)
-            insp.refresh(wait=True)
-            ego = np.asarray(insp.sink._handles["ego/body"][0].batched_positions)[0, :2]
+            insp.page.refresh(wait=True)
+            ego = np.asarray(insp.page.scene.sink._handles["ego/body"][0].batched_positions)[0, :2]
             (client,) = insp.server.get_clients().values()
             deadline = time.monotonic() + 15  # the page reports its camera back
             while time.monotonic() < deadline:

@@ -12,7 +12,6 @@ import asyncio
 import gc
 import inspect
 import random
-import re
 import threading
 import time
 from dataclasses import replace as dc_replace
@@ -26,14 +25,18 @@ import shapely
 import viser
 import websockets
 import zstandard
+from inspectkit import valid_count
 
-from occluscope.app.server import INITIAL_LIMITS, Inspector, usable
-from occluscope.core.assess import Thresholds
+from occluscope.app.inspector import Inspector
+from occluscope.app.inspector.serving import INITIAL_LIMITS
+from occluscope.core.assess import Thresholds, rejudge, usable
 from occluscope.core.commonroad import write_world
 from occluscope.scenarios.generate import BOX, LANE, build
 
 MAX_TIME = 1.0
 SCENARIO = "parked-cars-pedestrian"
+INSPECTOR = {"scenario": SCENARIO, "scenario_dir": True, "max_time": MAX_TIME, "max_runs": 4}
+INSPECTOR_PER_TEST = True
 
 CAMERA = {
     "type": "ViewerCameraMessage",
@@ -143,38 +146,29 @@ def rss_mb() -> float:
     return psutil.Process().memory_info().rss / 2**20
 
 
-def valid_count(insp: Inspector) -> int:
-    insp.refresh(wait=True)
-    m = re.search(r"Valid trajectories: \*\*(\d+)\*\*", insp.h_valid.content)
-    assert m, insp.h_valid.content
-    return int(m.group(1))
-
-
 def expected_valid(insp: Inspector) -> int:
     """The valid count recomputed from the wanted run and the wanted limits."""
-    from occluscope.app.server import rejudge
-
-    with insp._lock:
-        run = insp.runs[insp.wanted_key()]
-        frame = run.frames[min(insp.step, len(run.frames) - 1)]
-        limits = dict(insp.limits) if insp.occlusion else {}
+    with insp.page.lock:
+        run = insp.runs[insp.page.wanted_key()]
+        frame = run.frames[min(insp.page.step, len(run.frames) - 1)]
+        limits = dict(insp.page.limits) if insp.page.occlusion else {}
     if frame.metrics is not None:
         frame = rejudge(frame, Thresholds.from_mapping(limits))
     return int(usable(frame).sum())
 
 
 def assert_converged(insp: Inspector, scenario: str, limits: dict, occlusion: bool = True):
-    assert insp.wait_idle(60), insp.h_status.content
-    assert insp.scenario == scenario and insp.h_scenario.value == scenario
-    assert insp.limits == limits and insp.occlusion == occlusion
-    want = insp.wanted_key()
-    assert insp.shown[scenario] == want  # the run on screen is the last setting's
-    assert "Ready" in insp.h_status.content, insp.h_status.content
+    assert insp.wait_idle(60), insp.page.panel.h_status.content
+    assert insp.page.scenario == scenario and insp.page.panel.h_scenario.value == scenario
+    assert insp.page.limits == limits and insp.page.occlusion == occlusion
+    want = insp.page.wanted_key()
+    assert insp.page.shown[scenario] == want  # the run on screen is the last setting's
+    assert "Ready" in insp.page.panel.h_status.content, insp.page.panel.h_status.content
     assert valid_count(insp) == expected_valid(insp)
-    for name, h in insp.h_enable.items():
+    for name, h in insp.page.panel.h_enable.items():
         assert h.value == (name in limits)
         if name in limits:
-            assert insp.h_value[name].value == pytest.approx(limits[name])
+            assert insp.page.panel.h_value[name].value == pytest.approx(limits[name])
 
 
 @pytest.fixture
@@ -183,16 +177,6 @@ def scenario_dir(tmp_path) -> Path:
     d.mkdir()
     write_world(build("left-turn-cyclist-clear"), d / "extra.xml")
     return d
-
-
-@pytest.fixture
-def insp(scenario_dir, tmp_path):
-    i = Inspector(SCENARIO, scenario_dir, port=0, max_time=MAX_TIME, out_dir=tmp_path, max_runs=4)
-    try:
-        assert i.wait_idle(60), i.h_status.content
-        yield i
-    finally:
-        i.close()
 
 
 # --------------------------------------------------------------------------- binding
@@ -224,7 +208,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
     threading.excepthook = lambda a: errors.append(a.exc_value)
     final = 0.37
     fences: list[int] = []  # one entry per fence update the server has applied
-    insp.h_pick.on_update(lambda _: fences.append(1))
+    insp.page.panel.h_pick.on_update(lambda _: fences.append(1))
 
     async def session() -> list[Client]:
         clients = await asyncio.gather(*(Client.connect(insp.port) for _ in range(n_clients)))
@@ -275,7 +259,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
     finally:
         threading.excepthook = hook
     deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and insp.limits.get("cp") != final:
+    while time.monotonic() < deadline and insp.page.limits.get("cp") != final:
         time.sleep(0.05)
     assert_converged(insp, SCENARIO, {**INITIAL_LIMITS, "cp": final})
     for c in clients:
@@ -310,16 +294,16 @@ def test_hundreds_of_updates_from_threads_converge(insp):
                 r = rng.random()
                 n = rng.choice(names)
                 if r < 0.6:
-                    lo, hi = insp.h_value[n].min, insp.h_value[n].max
-                    insp.h_value[n].value = round(rng.uniform(lo, hi), 2)
+                    lo, hi = insp.page.panel.h_value[n].min, insp.page.panel.h_value[n].max
+                    insp.page.panel.h_value[n].value = round(rng.uniform(lo, hi), 2)
                 elif r < 0.8:
-                    insp.h_enable[n].value = not insp.h_enable[n].value
+                    insp.page.panel.h_enable[n].value = not insp.page.panel.h_enable[n].value
                 elif r < 0.9:
-                    insp.h_step.value = rng.randint(0, 5)
+                    insp.page.panel.h_step.value = rng.randint(0, 5)
                 elif r < 0.95:
-                    insp.h_occlusion.value = not insp.h_occlusion.value
+                    insp.page.panel.h_occlusion.value = not insp.page.panel.h_occlusion.value
                 else:
-                    insp.h_scenario.value = rng.choice([SCENARIO, "extra"])
+                    insp.page.panel.h_scenario.value = rng.choice([SCENARIO, "extra"])
         except BaseException as e:  # noqa: BLE001
             errors.append(e)
 
@@ -333,11 +317,11 @@ def test_hundreds_of_updates_from_threads_converge(insp):
     assert not any(th.is_alive() for th in threads), "deadlock: a GUI callback never returned"
     assert not errors, errors
     assert took < 20, took
-    insp.h_scenario.value = "extra"
-    insp.set_limits({"ttc": 2.5, "cp": 0.15}, occlusion=True)
-    insp.h_step.value = 3
+    insp.page.panel.h_scenario.value = "extra"
+    insp.page.panel.set_limits({"ttc": 2.5, "cp": 0.15}, occlusion=True)
+    insp.page.panel.h_step.value = 3
     assert_converged(insp, "extra", {"ttc": 2.5, "cp": 0.15})
-    assert insp.step == 3
+    assert insp.page.step == 3
     assert not insp.failed, insp.failed
     print(f"\n600 threaded updates in {took:.1f} s; stats {insp.stats}")
 
@@ -358,13 +342,13 @@ def test_long_session_memory_stays_flat(scenario_dir, tmp_path):
 
         def cycle(n: int) -> None:
             for _ in range(n):
-                insp.h_scenario.value = rng.choice(scenarios)
+                insp.page.panel.h_scenario.value = rng.choice(scenarios)
                 name = rng.choice(["cp", "harm", "risk", "ttc", "dce"])
-                lo, hi = insp.h_value[name].min, insp.h_value[name].max
-                insp.set_limits({name: round(rng.uniform(lo, hi), 2)})
+                lo, hi = insp.page.panel.h_value[name].min, insp.page.panel.h_value[name].max
+                insp.page.panel.set_limits({name: round(rng.uniform(lo, hi), 2)})
                 if rng.random() < 0.7:
-                    assert insp.wait_idle(60), insp.h_status.content
-                insp.h_step.value = rng.randint(0, 9)
+                    assert insp.wait_idle(60), insp.page.panel.h_status.content
+                insp.page.panel.h_step.value = rng.randint(0, 9)
 
         async def replay_size() -> int:
             c = await Client.connect(insp.port)
@@ -381,7 +365,7 @@ def test_long_session_memory_stays_flat(scenario_dir, tmp_path):
             cycle(5)
             switches += 5
             assert len(insp.runs) <= max_runs
-            assert len(insp.worlds) <= 4 and len(insp.failed) <= 16
+            assert len(insp.runs.worlds) <= 4 and len(insp.failed) <= 16
         assert insp.wait_idle(60)
         gc.collect()
         after, replay_after = rss_mb(), asyncio.run(replay_size())
@@ -417,9 +401,9 @@ def test_run_that_raises_shows_the_error_and_server_stays_usable(insp, monkeypat
 
     async def watch(expect: str) -> Client:
         c = await Client.connect(insp.port, insp)
-        uuid = insp.h_status._impl.uuid
+        uuid = insp.page.panel.h_status._impl.uuid
         monkeypatch.setattr(sim, "simulate", broken)
-        insp.set_limits({"harm": 0.2, "cp": 0.21})
+        insp.page.panel.set_limits({"harm": 0.2, "cp": 0.21})
         ok = await c.pump(lambda c: expect in c.markdown(uuid), 20)
         await c.close()
         assert ok, c.markdown(uuid)
@@ -427,19 +411,19 @@ def test_run_that_raises_shows_the_error_and_server_stays_usable(insp, monkeypat
 
     asyncio.run(watch("planted failure"))
     assert insp.wait_idle(30)
-    status = insp.h_status.content
+    status = insp.page.panel.h_status.content
     assert "Run failed" in status and "planted failure inside the simulation" in status
-    key = insp.wanted_key()
+    key = insp.page.wanted_key()
     assert "planted failure" in insp.failed[key]
     # the server lives on: fix the fault, change a setting, get a run
     monkeypatch.setattr(sim, "simulate", real)
-    insp.set_limits({"harm": 0.2, "cp": 0.22})
+    insp.page.panel.set_limits({"harm": 0.2, "cp": 0.22})
     assert_converged(insp, SCENARIO, {"harm": 0.2, "cp": 0.22})
-    assert "Run failed" not in insp.h_status.content
+    assert "Run failed" not in insp.page.panel.h_status.content
     # and back to the failed setting: it is retried only when asked, the error is kept
-    insp.set_limits({"harm": 0.2, "cp": 0.21})
+    insp.page.panel.set_limits({"harm": 0.2, "cp": 0.21})
     assert insp.wait_idle(30)
-    assert "planted failure" in insp.h_status.content
+    assert "planted failure" in insp.page.panel.h_status.content
 
 
 def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkeypatch):
@@ -480,20 +464,20 @@ def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkey
         return c
 
     c = asyncio.run(session_one(attack))
-    assert insp.wait_idle(30), insp.h_status.content
+    assert insp.wait_idle(30), insp.page.panel.h_status.content
     assert not any("secret" in p or "passwd" in p for p in loaded), loaded
-    assert insp.scenario == SCENARIO and insp.h_scenario.value == SCENARIO
+    assert insp.page.scenario == SCENARIO and insp.page.panel.h_scenario.value == SCENARIO
     assert all("secret" not in n for n in insp.catalog.names())
-    assert list(insp.h_scenario.options) == insp.catalog.names()
+    assert list(insp.page.panel.h_scenario.options) == insp.catalog.names()
     assert c.value("Scenario") == SCENARIO  # the client was told the value it may have
-    cp = insp.limits.get("cp")
-    assert cp is None or 0.0 <= cp <= 1.0, insp.limits
+    cp = insp.page.limits.get("cp")
+    assert cp is None or 0.0 <= cp <= 1.0, insp.page.limits
     assert not insp.failed, insp.failed
     assert insp.last_error is None, insp.last_error
     # a legitimate choice still works
-    insp.h_scenario.value = "extra"
+    insp.page.panel.h_scenario.value = "extra"
     assert insp.wait_idle(60)
-    assert insp.scenario == "extra" and any(p.endswith("extra.xml") for p in loaded)
+    assert insp.page.scenario == "extra" and any(p.endswith("extra.xml") for p in loaded)
     assert valid_count(insp) == expected_valid(insp)
 
 
@@ -527,15 +511,15 @@ def test_broken_files_in_the_scenario_folder_show_errors(tmp_path, capfd):
     write_world(dc_replace(good, problem=dc_replace(good.problem, goal=goal)), d / "noway.xml")
     with Inspector("good", d, port=0, max_time=MAX_TIME, out_dir=tmp_path) as insp:
         assert insp.wait_idle(60)
-        insp.h_scenario.value = "truncated"
+        insp.page.panel.h_scenario.value = "truncated"
         assert insp.wait_idle(30)
-        assert "**Error:**" in insp.h_status.content
-        assert "truncated.xml: truncated or malformed XML" in insp.h_status.content
-        insp.h_scenario.value = "noway"
+        assert "**Error:**" in insp.page.panel.h_status.content
+        assert "truncated.xml: truncated or malformed XML" in insp.page.panel.h_status.content
+        insp.page.panel.h_scenario.value = "noway"
         assert insp.wait_idle(30)
-        assert "Run failed" in insp.h_status.content
-        assert "goal cannot be reached" in insp.h_status.content
-        insp.h_scenario.value = "good"
+        assert "Run failed" in insp.page.panel.h_status.content
+        assert "goal cannot be reached" in insp.page.panel.h_status.content
+        insp.page.panel.h_scenario.value = "good"
         assert_converged(insp, "good", dict(INITIAL_LIMITS))
     err = capfd.readouterr().err
     assert "Traceback" not in err, err

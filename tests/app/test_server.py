@@ -3,55 +3,20 @@ synchronously), then check the scene handles and the inspector's state."""
 
 from __future__ import annotations
 
-import re
 import socket
 import threading
 import time
 
 import numpy as np
 import pytest
+from inspectkit import critical_step, ego_xy, valid_count
 
 from occluscope.app.common import UserError
-from occluscope.app.server import Inspector, check_bind, open_server
+from occluscope.app.inspector import Inspector
+from occluscope.app.inspector.serving import check_bind, open_server
 
 MAX_TIME = 4.5  # short closed loops (behind parked cars phantoms matter from the start)
-
-
-def valid_count(insp: Inspector) -> int:
-    insp.refresh(wait=True)  # another thread may have been drawing: see the latest state
-    m = re.search(r"Valid trajectories: \*\*(\d+)\*\*", insp.h_valid.content)
-    assert m, insp.h_valid.content
-    return int(m.group(1))
-
-
-def critical_step(insp: Inspector) -> int:
-    """A step of the shown run where the phantoms give some usable trajectory a collision
-    probability (so a strict limit rejects it)."""
-    run = insp.runs[insp.shown[insp.scenario]]
-    for f in run.frames:
-        if f.metrics is not None:
-            ok = f.feasible & f.collision_free
-            cp = f.metrics.values[ok, list(f.metrics.names).index("cp")]
-            if cp.size and np.nanmax(np.nan_to_num(cp, nan=0.0)) > 0.01:
-                return f.step
-    pytest.fail("no step with a risky usable candidate in the shown run")
-
-
-def ego_xy(insp: Inspector) -> np.ndarray:
-    insp.refresh(wait=True)
-    (h,) = insp.sink._handles["ego/body"]
-    return np.asarray(h.batched_positions)[0, :2].copy()
-
-
-@pytest.fixture(scope="module")
-def insp(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rec")
-    i = Inspector("parked-cars-pedestrian", port=0, max_time=MAX_TIME, out_dir=out, max_runs=4)
-    try:
-        assert i.wait_idle(180), i.h_status.content
-        yield i
-    finally:
-        i.close()
+INSPECTOR = {"scenario": "parked-cars-pedestrian", "max_time": MAX_TIME, "max_runs": 4}
 
 
 def test_binds_localhost_and_prints_url(insp):
@@ -92,7 +57,7 @@ def test_cli_busy_port_one_line(capsys):
 
 
 def test_scene_has_every_layer_and_ready_status(insp):
-    names = insp.sink.names
+    names = insp.page.scene.sink.names
     for n in (
         "road/lanelets",
         "road/reference",
@@ -102,110 +67,124 @@ def test_scene_has_every_layer_and_ready_status(insp):
         "obstacles/detected",
     ):
         assert n in names, n
-    assert "Ready" in insp.h_status.content
-    assert insp.h_progress.value == 100.0
+    assert "Ready" in insp.page.panel.h_status.content
+    assert insp.page.panel.h_progress.value == 100.0
     assert valid_count(insp) >= 0
-    assert "candidates" in insp.h_facts.content and "timings" in insp.h_facts.content
-    assert "current" in insp.h_summary.content and "baseline" in insp.h_summary.content
+    assert (
+        "candidates" in insp.page.panel.h_facts.content
+        and "timings" in insp.page.panel.h_facts.content
+    )
+    assert (
+        "current" in insp.page.panel.h_summary.content
+        and "baseline" in insp.page.panel.h_summary.content
+    )
 
 
 def test_timestep_moves_ego_and_slider_range(insp):
-    n = insp._n_frames()
-    assert n > 5 and insp.h_step.max == n - 1
-    insp.h_step.value = 0
+    n = insp.page.n_frames()
+    assert n > 5 and insp.page.panel.h_step.max == n - 1
+    insp.page.panel.h_step.value = 0
     a = ego_xy(insp)
-    insp.h_step.value = n - 1
+    insp.page.panel.h_step.value = n - 1
     b = ego_xy(insp)
     assert np.linalg.norm(b - a) > 1.0
-    insp.step_by(-1)
-    assert insp.step == n - 2
-    insp.h_step.value = 0
+    insp.page.panel.step_by(-1)
+    assert insp.page.step == n - 2
+    insp.page.panel.h_step.value = 0
 
 
 def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp):
-    insp.set_limits({"harm": 1.0})
+    insp.page.panel.set_limits({"harm": 1.0})
     assert insp.wait_idle(120)
     k = critical_step(insp)
-    insp.h_step.value = k
+    insp.page.panel.h_step.value = k
     loose = valid_count(insp)
-    old_key = insp.shown[insp.scenario]
+    old_key = insp.page.shown[insp.page.scenario]
     t0 = time.perf_counter()
-    insp.set_limits({"harm": 0.0, "cp": 0.0})  # re-judged synchronously on the stored table
+    insp.page.panel.set_limits(
+        {"harm": 0.0, "cp": 0.0}
+    )  # re-judged synchronously on the stored table
     strict = valid_count(insp)
     assert strict < loose
     assert insp.wait_idle(120)
     took = time.perf_counter() - t0
-    new_key = insp.shown[insp.scenario]
-    assert new_key == insp.wanted_key() != old_key
-    assert insp.previous[insp.scenario] == old_key
-    assert insp.step == k and int(insp.h_step.value) == k
-    assert "previous" in insp.h_summary.content
+    new_key = insp.page.shown[insp.page.scenario]
+    assert new_key == insp.page.wanted_key() != old_key
+    assert insp.page.previous[insp.page.scenario] == old_key
+    assert insp.page.step == k and int(insp.page.panel.h_step.value) == k
+    assert "previous" in insp.page.panel.h_summary.content
     print(f"threshold change to new run shown: {took:.2f} s")
 
 
 def test_trajectory_inspector_by_rank_and_index(insp):
-    insp.set_limits({"harm": 0.0})
+    insp.page.panel.set_limits({"harm": 0.0})
     insp.wait_idle(120)
-    insp.h_pick_mode.value = "rank"
-    insp.h_pick.value = 0
-    insp.refresh(wait=True)
-    text = insp.h_inspect.content
+    insp.page.panel.h_pick_mode.value = "rank"
+    insp.page.panel.h_pick.value = 0
+    insp.page.refresh(wait=True)
+    text = insp.page.panel.h_inspect.content
     assert "rank 0" in text and "cost" in text and "| harm |" in text
-    insp.h_pick_mode.value = "index"
-    insp.h_pick.value = 2
-    insp.refresh(wait=True)
-    assert "**#2**" in insp.h_inspect.content
-    assert "trajectories/selected" in insp.sink.names
+    insp.page.panel.h_pick_mode.value = "index"
+    insp.page.panel.h_pick.value = 2
+    insp.page.refresh(wait=True)
+    assert "**#2**" in insp.page.panel.h_inspect.content
+    assert "trajectories/selected" in insp.page.scene.sink.names
     # a candidate inside the funnel lists its metrics and failed limits; one rejected
     # before it (infeasible or colliding) says so instead of a column of n/a
-    insp.refresh(wait=True)
-    frame = insp._snapshot()["frame"]
+    insp.page.refresh(wait=True)
+    frame = insp.page.view().frame
     inside = np.flatnonzero(frame.feasible & frame.collision_free)
     outside = np.flatnonzero(~(frame.feasible & frame.collision_free))
     assert inside.size and outside.size
-    insp.h_pick.value = int(inside[0])
-    insp.refresh(wait=True)
-    assert "failed limits:" in insp.h_inspect.content
-    insp.h_pick.value = int(outside[0])
-    insp.refresh(wait=True)
-    text = insp.h_inspect.content
+    insp.page.panel.h_pick.value = int(inside[0])
+    insp.page.refresh(wait=True)
+    assert "failed limits:" in insp.page.panel.h_inspect.content
+    insp.page.panel.h_pick.value = int(outside[0])
+    insp.page.refresh(wait=True)
+    text = insp.page.panel.h_inspect.content
     assert "metrics not evaluated" in text and "| harm |" not in text
-    insp.h_pick.value = 0
+    insp.page.panel.h_pick.value = 0
 
 
 def test_out_of_range_inputs_are_corrected_with_a_message(insp):
     assert insp.wait_idle(120)
-    insp.h_value["btn"].value = -5.0
-    insp.refresh(wait=True)
-    assert insp.h_value["btn"].value == 0.0
-    assert "Input corrected:** btn max: -5 is outside 0..3, using 0" in insp.h_status.content
-    insp.h_value["btn"].value = 0.5  # a good value clears the message
-    insp.refresh(wait=True)
-    assert "Input corrected" not in insp.h_status.content
-    n = insp._n_frames()
-    insp.h_step.value = 99999
-    insp.refresh(wait=True)
-    assert f"Timestep: 99999 is outside 0..{n - 1}, showing {n - 1}" in insp.h_status.content
-    insp.h_step.value = 0
-    insp.refresh(wait=True)
-    assert "Input corrected" not in insp.h_status.content
-    insp.h_pick_mode.value = "index"
-    insp.h_pick.value = 99999
-    insp.refresh(wait=True)
-    m = insp._snapshot()["frame"].candidates.n
-    assert insp.h_pick.value == m - 1  # the field shows the candidate actually shown
-    assert f"**#{m - 1}**" in insp.h_inspect.content
-    assert f"Candidate: 99999 is outside 0..{m - 1}" in insp.h_status.content
-    insp.h_pick.value = 0
-    insp.refresh(wait=True)
-    assert "Input corrected" not in insp.h_status.content
+    insp.page.panel.h_value["btn"].value = -5.0
+    insp.page.refresh(wait=True)
+    assert insp.page.panel.h_value["btn"].value == 0.0
+    assert (
+        "Input corrected:** btn max: -5 is outside 0..3, using 0"
+        in insp.page.panel.h_status.content
+    )
+    insp.page.panel.h_value["btn"].value = 0.5  # a good value clears the message
+    insp.page.refresh(wait=True)
+    assert "Input corrected" not in insp.page.panel.h_status.content
+    n = insp.page.n_frames()
+    insp.page.panel.h_step.value = 99999
+    insp.page.refresh(wait=True)
+    assert (
+        f"Timestep: 99999 is outside 0..{n - 1}, showing {n - 1}"
+        in insp.page.panel.h_status.content
+    )
+    insp.page.panel.h_step.value = 0
+    insp.page.refresh(wait=True)
+    assert "Input corrected" not in insp.page.panel.h_status.content
+    insp.page.panel.h_pick_mode.value = "index"
+    insp.page.panel.h_pick.value = 99999
+    insp.page.refresh(wait=True)
+    m = insp.page.view().frame.candidates.n
+    assert insp.page.panel.h_pick.value == m - 1  # the field shows the candidate actually shown
+    assert f"**#{m - 1}**" in insp.page.panel.h_inspect.content
+    assert f"Candidate: 99999 is outside 0..{m - 1}" in insp.page.panel.h_status.content
+    insp.page.panel.h_pick.value = 0
+    insp.page.refresh(wait=True)
+    assert "Input corrected" not in insp.page.panel.h_status.content
 
 
 def test_camera_starts_near_the_ego_on_long_streets(insp):
-    from occluscope.app.server import route_bounds
+    from occluscope.app.inspector.scene import route_bounds
 
-    world = insp.worlds[insp.scenario]
-    ref = insp.refs[insp.scenario]
+    world = insp.runs.worlds[insp.page.scenario]
+    ref = insp.runs.refs[insp.page.scenario]
     x0, y0, x1, y1 = route_bounds(world, ref)
     whole = route_bounds(world, ref, ahead=1e9)
     assert max(x1 - x0, y1 - y0) < max(whole[2] - whole[0], whole[3] - whole[1])
@@ -214,22 +193,22 @@ def test_camera_starts_near_the_ego_on_long_streets(insp):
 
 
 def test_layer_and_hidden_toggles(insp):
-    insp.h_layer["visibility"].value = False
-    assert insp.sink._layers["visibility"].visible is False
-    insp.h_layer["visibility"].value = True
-    assert insp.sink._layers["visibility"].visible is True
-    insp.h_hidden.value = False
-    insp.refresh(wait=True)
-    assert "obstacles/hidden" not in insp.sink.names
-    insp.h_hidden.value = True
-    insp.refresh(wait=True)
-    assert "obstacles/hidden" in insp.sink.names
+    insp.page.panel.h_layer["visibility"].value = False
+    assert insp.page.scene.sink._layers["visibility"].visible is False
+    insp.page.panel.h_layer["visibility"].value = True
+    assert insp.page.scene.sink._layers["visibility"].visible is True
+    insp.page.panel.h_hidden.value = False
+    insp.page.refresh(wait=True)
+    assert "obstacles/hidden" not in insp.page.scene.sink.names
+    insp.page.panel.h_hidden.value = True
+    insp.page.refresh(wait=True)
+    assert "obstacles/hidden" in insp.page.scene.sink.names
 
 
 def test_client_cannot_load_an_arbitrary_path(insp):
-    before = insp.scenario
-    insp.h_scenario.value = "/etc/passwd"
-    assert insp.scenario == before and insp.h_scenario.value == before
+    before = insp.page.scenario
+    insp.page.panel.h_scenario.value = "/etc/passwd"
+    assert insp.page.scenario == before and insp.page.panel.h_scenario.value == before
 
 
 def test_rapid_changes_from_many_threads_converge(insp):
@@ -238,22 +217,22 @@ def test_rapid_changes_from_many_threads_converge(insp):
     def hammer(k: int) -> None:
         try:
             for j in range(25):
-                insp.h_value["harm"].value = round(0.01 * ((k * 25 + j) % 90), 2)
+                insp.page.panel.h_value["harm"].value = round(0.01 * ((k * 25 + j) % 90), 2)
         except Exception as e:  # noqa: BLE001
             errors.append(e)
 
-    insp.h_enable["harm"].value = True
+    insp.page.panel.h_enable["harm"].value = True
     started = insp.stats["runs_started"]
     ts = [threading.Thread(target=hammer, args=(k,)) for k in range(8)]
     for t in ts:
         t.start()
     for t in ts:
         t.join(30)
-    insp.h_value["harm"].value = 0.37  # the last word
+    insp.page.panel.h_value["harm"].value = 0.37  # the last word
     assert not errors
     assert insp.wait_idle(120)
-    assert insp.limits.get("harm") == 0.37
-    assert insp.shown[insp.scenario] == insp.wanted_key()
+    assert insp.page.limits.get("harm") == 0.37
+    assert insp.page.shown[insp.page.scenario] == insp.page.wanted_key()
     assert insp.stats["runs_started"] - started < 200 / 4  # coalesced, not one per update
     assert len(insp.runs) <= insp.max_runs
 
@@ -267,31 +246,34 @@ def test_failing_run_shows_error_and_server_stays_usable(insp, monkeypatch):
         raise RuntimeError("boom in the loop")
 
     monkeypatch.setattr(sim, "simulate", boom)
-    insp.set_limits({"harm": 0.123})
+    insp.page.panel.set_limits({"harm": 0.123})
     assert insp.wait_idle(30)
-    assert "Run failed" in insp.h_status.content and "boom" in insp.h_status.content
+    assert (
+        "Run failed" in insp.page.panel.h_status.content
+        and "boom" in insp.page.panel.h_status.content
+    )
     monkeypatch.setattr(sim, "simulate", real)
-    insp.set_limits({"harm": 0.124})
+    insp.page.panel.set_limits({"harm": 0.124})
     assert insp.wait_idle(120)
-    assert "Ready" in insp.h_status.content
+    assert "Ready" in insp.page.panel.h_status.content
 
 
 def test_save_recording(insp):
-    path = insp.save_recording()
+    path = insp.page.save_recording()
     assert path is not None and path.is_file() and path.suffix == ".rrd"
-    assert str(path.resolve()) in insp.h_saved.content
+    assert str(path.resolve()) in insp.page.panel.h_saved.content
 
 
 def test_playback_advances(insp):
-    insp.h_step.value = 1
-    insp.h_step.value = 0
-    insp.h_speed.value = "2x"
-    insp.toggle_play()
-    assert insp.playing and insp.h_play.label == "Pause"
+    insp.page.panel.h_step.value = 1
+    insp.page.panel.h_step.value = 0
+    insp.page.panel.h_speed.value = "2x"
+    insp.page.panel.toggle_play()
+    assert insp.page.playing and insp.page.panel.h_play.label == "Pause"
     time.sleep(0.6)
-    insp.toggle_play()
-    assert not insp.playing and insp.h_play.label == "Play"
-    assert 2 <= insp.step < insp._n_frames()
+    insp.page.panel.toggle_play()
+    assert not insp.page.playing and insp.page.panel.h_play.label == "Play"
+    assert 2 <= insp.page.step < insp.page.n_frames()
 
 
 def test_scenario_dir_and_switching(tmp_path):
@@ -301,16 +283,19 @@ def test_scenario_dir_and_switching(tmp_path):
     write_world(build("parked-cars-pedestrian-clear"), tmp_path / "my-street.xml")
     (tmp_path / "broken.xml").write_text("<not commonroad")
     with Inspector("left-turn-cyclist", tmp_path, port=0, max_time=1.0) as insp:
-        assert "my-street" in insp.h_scenario.options
-        assert "broken" in insp.h_scenario.options
-        insp.h_scenario.value = "my-street"
+        assert "my-street" in insp.page.panel.h_scenario.options
+        assert "broken" in insp.page.panel.h_scenario.options
+        insp.page.panel.h_scenario.value = "my-street"
         assert insp.wait_idle(120)
-        assert insp.shown["my-street"] == insp.wanted_key()
-        insp.h_scenario.value = "broken"
+        assert insp.page.shown["my-street"] == insp.page.wanted_key()
+        insp.page.panel.h_scenario.value = "broken"
         insp.wait_idle(30)
-        assert "Error" in insp.h_status.content and "broken.xml" in insp.h_status.content
-        insp.h_scenario.value = "my-street"  # still usable
-        assert insp.wait_idle(30) and "Ready" in insp.h_status.content
+        assert (
+            "Error" in insp.page.panel.h_status.content
+            and "broken.xml" in insp.page.panel.h_status.content
+        )
+        insp.page.panel.h_scenario.value = "my-street"  # still usable
+        assert insp.wait_idle(30) and "Ready" in insp.page.panel.h_status.content
 
 
 def test_close_is_prompt_during_a_run():
@@ -319,4 +304,4 @@ def test_close_is_prompt_during_a_run():
     t0 = time.perf_counter()
     insp.close()
     assert time.perf_counter() - t0 < 10
-    assert not insp._worker.is_alive()
+    assert not insp.runs.worker.is_alive()

@@ -1,0 +1,306 @@
+"""The control panel of a page: its viser GUI handles, the callbacks that turn what the
+user typed into the page's wanted setting, and `show(view)`, which writes one `View`
+into the handles.
+
+Callbacks run on viser's thread pool. They read the controls and change the page's
+setting in one critical section (a callback that read the controls before a newer change
+must not store its stale reading after the newer one), then ask the page to redraw.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from occluscope.core.assess import MAXIMA, NAMES
+from occluscope.core.metrics import METRICS
+
+from . import plot, text
+from .snapshot import View
+
+if TYPE_CHECKING:
+    from .page import Page
+
+# Threshold UI per metric, from what each metric declares: (min, max, step, initial, unit).
+METRIC_UI: dict[str, tuple[float, float, float, float, str]] = {
+    n: (*METRICS[n].limit_range, METRICS[n].limit_step, METRICS[n].typical_limit, METRICS[n].unit)
+    for n in NAMES
+}
+SPEEDS = {"1x (real time)": 1.0, "2x": 2.0, "4x": 4.0, "8x": 8.0}
+LAYER_LABELS = {
+    "road": "Road",
+    "visibility": "Visible / occluded area",
+    "spawn_points": "Spawn points",
+    "phantoms": "Phantom agents",
+    "trajectories": "Candidate trajectories",
+    "obstacles": "Obstacles",
+    "ego": "Ego",
+}
+
+
+class Panel:
+    """The GUI of one page, built on `gui` (a viser GuiApi)."""
+
+    def __init__(self, page: Page, gui: Any, scenarios: list[str], layers: tuple[str, ...]):
+        self.page = page
+        self._quiet = threading.local()
+        self._plot_sig: tuple | None = None
+        gui.configure_theme(
+            control_width="large", dark_mode=False, show_logo=False, show_share_button=False
+        )
+        gui.main_panel.dock_right()
+        self.h_status = gui.add_markdown("**Status:** starting")
+        self.h_progress = gui.add_progress_bar(0.0, animated=False)
+        self.h_scenario = gui.add_dropdown(
+            "Scenario", tuple(scenarios), initial_value=page.scenario
+        )
+        self.h_scenario.on_update(lambda _: self._on_scenario())
+        self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
+        self.h_step.on_update(lambda e: self._on_step(e.client))
+        self.h_play = gui.add_button("Play")
+        self.h_play.on_click(lambda _: self.toggle_play())
+        self.h_stepper = gui.add_button_group("Step", ("◀ back", "forward ▶"))
+        self.h_stepper.on_click(lambda e: self.step_by(-1 if "back" in e.target.value else 1))
+        self.h_speed = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value=next(iter(SPEEDS)))
+        self.h_speed.on_update(lambda _: self._on_speed())
+        self.h_valid = gui.add_markdown("Valid trajectories: -")
+
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Limits"):
+            self.h_occlusion = gui.add_checkbox("Occlusion module", True)
+            self.h_occlusion.on_update(lambda _: self._on_thresholds())
+            self.h_enable: dict[str, Any] = {}
+            self.h_value: dict[str, Any] = {}
+            for name, (lo, hi, st, init, unit) in METRIC_UI.items():
+                kind = "max" if name in MAXIMA else "min"
+                label = f"{name} {kind}" + (f" [{unit}]" if unit else "")
+                val = float(page.limits.get(name, init))
+                self.h_enable[name] = gui.add_checkbox(f"Limit {name}", name in page.limits)
+                self.h_value[name] = gui.add_slider(label, lo, hi, st, val)
+                self.h_enable[name].on_update(lambda _: self._on_thresholds())
+                self.h_value[name].on_update(lambda e: self._on_thresholds(e.client))
+        with tabs.add_tab("Step"):
+            self.h_facts = gui.add_markdown("")
+        with tabs.add_tab("Inspect"):
+            self.h_pick_mode = gui.add_dropdown("Pick by", ("rank", "index"), initial_value="rank")
+            self.h_pick = gui.add_number("Candidate", 0, min=0, step=1)
+            self.h_pick_mode.on_update(lambda _: self._on_pick())
+            self.h_pick.on_update(lambda e: self._on_pick(e.client))
+            self.h_inspect = gui.add_markdown("")
+        with tabs.add_tab("Run"):
+            x = np.array([0.0, 1.0])
+            nan = np.full(2, np.nan)
+            self.h_plot = gui.add_uplot(
+                (x,) + (nan,) * len(plot.VELOCITY_SERIES),
+                ({"label": "s [m]"},) + plot.VELOCITY_SERIES,
+                title="velocity over arc length",
+                scales={"x": {"time": False}, "y": {"auto": True}},
+                axes=({"label": "s [m]"}, {"label": "v [m/s]"}),
+                aspect=1.3,
+            )
+            self.h_plot_note = gui.add_markdown(
+                "solid: current · dashed: previous setting · dotted: baseline (no occlusion "
+                "limits) · dots: hidden road user detected (green), collision (red), now"
+            )
+            self.h_summary = gui.add_markdown("")
+            self.h_save = gui.add_button("Save recording")
+            self.h_save.on_click(lambda _: page.save_recording())
+            self.h_saved = gui.add_markdown("")
+        with tabs.add_tab("Layers"):
+            self.h_legend = gui.add_html(text.legend_html())
+            self.h_layer: dict[str, Any] = {}
+            for name in layers:
+                h = gui.add_checkbox(LAYER_LABELS.get(name, name), True)
+                h.on_update(lambda _, n=name: self._on_layer(n))
+                self.h_layer[name] = h
+            self.h_hidden = gui.add_checkbox("Hidden ground truth", True)
+            self.h_hidden.on_update(lambda _: self._on_hidden())
+            self.h_follow = gui.add_checkbox("Camera follows ego", False)
+            self.h_follow.on_update(lambda _: self._on_follow())
+
+    # ----------------------------------------------------------------- helpers
+    def quiet(self) -> bool:
+        return getattr(self._quiet, "on", False)
+
+    def set_quietly(self, handle: Any, value: Any) -> None:
+        """Set a control from the server without running its callback."""
+        self._quiet.on = True
+        try:
+            handle.value = value
+        finally:
+            self._quiet.on = False
+
+    # ----------------------------------------------------------------- callbacks
+    def _on_scenario(self) -> None:
+        page = self.page
+        name = self.h_scenario.value
+        with page.lock:
+            if name not in page.catalog:  # never load anything outside the catalog
+                name = page.scenario
+            page.choose_scenario(name)
+        if self.h_scenario.value != name:
+            self.h_scenario.value = name
+        page.refresh()
+
+    def _on_step(self, client=None) -> None:
+        if self.quiet():
+            return
+        page = self.page
+        step = text.as_number(self.h_step.value)
+        if not math.isfinite(step):  # a hostile or broken client: ignore it
+            return
+        with page.lock:
+            n = page.n_frames()
+            last = max(n - 1, 0)
+            done = not page.streaming()
+            page.step = int(np.clip(round(step), 0, 10**9))
+            # beyond the frames computed so far is fine while a run is still streaming
+            bad = step < 0 or (done and step > last and n > 0)
+            page.notice = (
+                text.correction("Timestep", step, 0, last, f"showing {min(page.step, last)}")
+                if bad
+                else None
+            )
+            note = page.notice
+        if note:
+            page.notify(client, note)
+        page.refresh()
+
+    def step_by(self, d: int) -> None:
+        page = self.page
+        with page.lock:
+            n = page.n_frames()
+            page.step = int(np.clip(page.step + d, 0, max(n - 1, 0)))
+            page.playing = False
+        page.refresh()
+
+    def toggle_play(self) -> None:
+        page = self.page
+        with page.lock:
+            page.playing = not page.playing
+            if page.playing and page.step >= page.n_frames() - 1:
+                page.step = 0
+            playing = page.playing
+            page.wake()
+        self.h_play.label = "Pause" if playing else "Play"
+        page.refresh()
+
+    def _on_speed(self) -> None:
+        with self.page.lock:
+            self.page.speed = SPEEDS.get(self.h_speed.value, 1.0)
+
+    def _on_thresholds(self, client=None) -> None:
+        if self.quiet():
+            return
+        page = self.page
+        limits, fixed, why = {}, {}, []
+        with page.lock:
+            for name, (lo, hi, _, init, _) in METRIC_UI.items():
+                v = text.as_number(self.h_value[name].value)
+                # A client can send any number (the slider's range is only enforced in
+                # the page): clamp to the range, keep the last good value for NaN.
+                ok = (
+                    min(max(v, lo), hi) if not math.isnan(v) else float(page.limits.get(name, init))
+                )
+                if ok != v:
+                    fixed[name] = ok
+                    label = f"{name} {'max' if name in MAXIMA else 'min'}"
+                    why.append(text.correction(label, v, lo, hi, f"using {ok:g}"))
+                if self.h_enable[name].value:
+                    limits[name] = ok
+            page.choose_limits(limits, bool(self.h_occlusion.value))
+            page.notice = "; ".join(why) or None
+        for name, v in fixed.items():  # show every client the value actually used
+            self.set_quietly(self.h_value[name], v)
+        if why:
+            page.notify(client, "; ".join(why))
+        page.refresh()
+
+    def set_limits(self, limits: dict[str, float], occlusion: bool | None = None) -> None:
+        """Programmatic threshold change (as if typed into the page)."""
+        for name in METRIC_UI:
+            if name in limits:
+                self.h_value[name].value = float(limits[name])
+            self.h_enable[name].value = name in limits
+        if occlusion is not None:
+            self.h_occlusion.value = bool(occlusion)
+        self._on_thresholds()
+
+    def _on_layer(self, name: str) -> None:
+        page = self.page
+        visible = bool(self.h_layer[name].value)
+        with page.lock:
+            page.layers_visible[name] = visible
+        page.scene.set_layer_visible(name, visible)
+
+    def _on_hidden(self) -> None:
+        with self.page.lock:
+            self.page.show_hidden = bool(self.h_hidden.value)
+        self.page.refresh()
+
+    def _on_pick(self, client=None) -> None:
+        if self.quiet():
+            return
+        page = self.page
+        with page.lock:
+            page.pick_mode = self.h_pick_mode.value
+            raw = text.as_number(self.h_pick.value)
+            if not math.isfinite(raw):
+                raw = math.nan
+            frame = page.view().frame
+            n = frame.candidates.n if frame is not None else 0
+            last = max(n - 1, 0)
+            ok = int(np.clip(round(raw), 0, last)) if math.isfinite(raw) else 0
+            page.pick = ok
+            page.notice = (
+                text.correction("Candidate", raw, 0, last, f"showing {ok}") if ok != raw else None
+            )
+            note = page.notice
+        if note:
+            page.notify(client, note)
+            self.set_quietly(self.h_pick, ok)  # the field shows the candidate actually shown
+        page.refresh()
+
+    def _on_follow(self) -> None:
+        with self.page.lock:
+            self.page.follow = bool(self.h_follow.value)
+        self.page.refresh()
+
+    def guard_scenario(self, name: str) -> None:
+        """A client message can set the dropdown's value without its callback running
+        (viser applies the value, then fails on a bad companion field such as injected
+        options): a value outside the catalog is put back to the loaded scenario."""
+        if self.h_scenario.value not in self.page.catalog:
+            self.h_scenario.value = name
+
+    # ----------------------------------------------------------------- show a view
+    def show(self, v: View) -> None:
+        n = v.n_frames
+        # Timestep slider: keep the user's step, grow the range as frames stream in.
+        hi = max(n - 1, 1)
+        if self.h_step.max != hi:
+            self.h_step.max = hi
+        shown_step = min(v.step, max(n - 1, 0))
+        if int(self.h_step.value) != shown_step:
+            self.set_quietly(self.h_step, shown_step)  # not fed back into the user's step
+        self.h_play.label = "Pause" if v.setting.playing else "Play"
+        self.h_status.content = text.status_text(v)
+        if v.live is not None:
+            self.h_progress.value = v.live.progress
+            self.h_progress.animated = True
+        else:
+            self.h_progress.value = 100.0 if v.in_cache else 0.0
+            self.h_progress.animated = False
+        self.h_valid.content, self.h_facts.content = text.facts(v)
+        self.h_inspect.content = text.inspect_text(v)
+        self.h_summary.content = text.summary(v)
+        self.h_saved.content = f"Saved: `{v.setting.saved}`" if v.setting.saved else ""
+        chart = plot.velocity_chart(v)
+        sig = chart.signature
+        if sig != self._plot_sig:
+            self._plot_sig = sig
+            self.h_plot.scales = chart.scales
+            self.h_plot.data = chart.data

@@ -1,0 +1,138 @@
+"""The 3D scene of a page: draws one `View` through the layers' viser sink, and frames
+the camera (top-down on the start of the ego's route, or following the ego)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from occluscope.layers import frame_drawables, static_drawables
+from occluscope.layers.drawables import PICKED, Lines
+from occluscope.layers.viser_sink import ViserSink, frame_camera
+
+from .snapshot import View
+
+HIDDEN_NODE = "obstacles/hidden"
+SELECTED_NODE = "trajectories/selected"
+
+
+def route_bounds(
+    world, reference, margin: float = 10.0, ahead: float = 60.0
+) -> tuple[float, float, float, float]:
+    """Bounds (xmin, ymin, xmax, ymax) of the start of the ego's route: the reference path
+    from the ego's start towards the goal, at most `ahead` m of it (a long street would
+    otherwise be framed as a thin strip), plus a margin."""
+    p = world.problem
+    start = np.array([p.x, p.y])
+    pts = [start[None, :]]
+    goal = None
+    goal_box = None
+    g = p.goal
+    if g.area is not None and not g.area.is_empty:
+        c = g.area.centroid
+        goal = np.array([c.x, c.y])
+        b = g.area.bounds
+        goal_box = np.array([b[:2], b[2:]])
+    elif g.lanelets and g.lanelets[0] in world.road.lanelets:
+        c = world.road.lanelets[g.lanelets[0]].polygon.centroid
+        goal = np.array([c.x, c.y])
+    if reference is not None:
+        xy = np.asarray(reference.xy)
+        i0 = int(np.argmin(np.linalg.norm(xy - start, axis=1)))
+        if goal is not None:
+            i1 = int(np.argmin(np.linalg.norm(xy - goal, axis=1)))
+        else:
+            i1 = int(np.searchsorted(np.asarray(reference.s), reference.s[i0] + 50.0))
+        s_ref = np.asarray(reference.s)
+        if abs(s_ref[min(i1, len(xy) - 1)] - s_ref[i0]) > ahead:  # goal out of the window
+            goal_box = None
+            i1 = int(np.searchsorted(s_ref, s_ref[i0] + (ahead if i1 >= i0 else -ahead)))
+        lo, hi = sorted((i0, min(i1, len(xy) - 1)))
+        pts.append(xy[lo : hi + 1])
+    elif goal is not None:
+        pts.append(goal[None, :])
+    if goal_box is not None:
+        pts.append(goal_box)
+    pts = np.vstack(pts)
+    mn, mx = pts.min(0) - margin, pts.max(0) + margin
+    return (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
+
+
+def _quiet(fn: Callable[[], Any]) -> None:
+    try:
+        fn()
+    except Exception:  # noqa: BLE001 - a camera hint must never break a page
+        pass
+
+
+class Scene:
+    """One page's scene. `scene` is a viser SceneApi; `cameras()` lists the camera
+    targets to frame (a ViserServer for its initial camera, or client handles);
+    `clients()` the client handles whose live cameras may be moved."""
+
+    def __init__(
+        self,
+        scene: Any,
+        cameras: Callable[[], Iterable[Any]],
+        clients: Callable[[], Iterable[Any]],
+    ) -> None:
+        self.sink = ViserSink(scene)
+        self.cameras = cameras
+        self.clients = clients
+        self.static_for: tuple[str, bool] | None = None
+        self.bounds: tuple[float, float, float, float] | None = None
+
+    def draw(self, v: View) -> None:
+        """The road once per scenario (again when the reference path arrives), then the
+        frame's layers, one batched scene call per drawable."""
+        frame = v.frame
+        if v.world is not None:
+            sig = (v.scenario, v.reference is not None)
+            if self.static_for != sig:
+                self.sink.draw(static_drawables(v.world, v.reference), group="static")
+                self.static_for = sig
+                self.bounds = route_bounds(v.world, v.reference)
+                self.frame_cameras()
+        if frame is not None and v.setting.follow:
+            self.follow(frame.ego.x, frame.ego.y)
+        if frame is not None:
+            for layer, ds in frame_drawables(frame, v.source_cfg).items():
+                if not v.setting.show_hidden:
+                    ds = [d for d in ds if d.name != HIDDEN_NODE]
+                self.sink.draw(ds, group=layer)
+            self._draw_selected(v)
+
+    def _draw_selected(self, v: View) -> None:
+        frame, idx = v.frame, v.picked
+        strips: tuple = ()
+        if idx is not None:
+            strips = (np.column_stack([frame.candidates.x[idx], frame.candidates.y[idx]]),)
+        self.sink.draw([Lines(SELECTED_NODE, strips, PICKED, width=5.0, z=0.9)], group="selected")
+
+    def set_layer_visible(self, layer: str, visible: bool) -> None:
+        self.sink.set_layer_visible(layer, visible)
+
+    def frame_cameras(self) -> None:
+        if self.bounds is None:
+            return
+        for target in self.cameras():
+            _quiet(lambda t=target: frame_camera(t, self.bounds))
+
+    def frame_client(self, client: Any) -> None:
+        if self.bounds is not None:
+            _quiet(lambda: frame_camera(client, self.bounds))
+
+    def follow(self, x: float, y: float) -> None:
+        """Centre every client's camera on (x, y), keeping its height (zoom) and angle."""
+        for client in self.clients():
+
+            def move(c=client) -> None:
+                cam = c.camera
+                # viser moves look_at with the position: one shift pans the whole view
+                shift = np.array([x - cam.look_at[0], y - cam.look_at[1], 0.0])
+                with c.atomic():
+                    cam.position = np.asarray(cam.position) + shift
+
+            _quiet(move)
