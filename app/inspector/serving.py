@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import io
 import socket
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -107,32 +108,44 @@ class Inspector:
 
         self.layer_names = tuple(LAYERS)
         self.runs = Runs(self.catalog.load, max_runs=max_runs, max_time=max_time)
-        server = self.server
-        try:
-            self.page = self._page()
-        except BaseException:
-            self.runs.close()
-            with contextlib.redirect_stdout(io.StringIO()):
-                server.stop()
-            raise
-        server.on_client_connect(self.page.scene.frame_client)
-        self.page.refresh()
+        self._lock = threading.Lock()
+        self._closing = False
+        self.pages: dict[int, Page] = {}  # client id -> its page
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
 
-    def _page(self) -> Page:
-        server = self.server
-        return Page(
+    def _connect(self, client: Any) -> None:
+        """Every browser page gets its own panel, scene and setting; runs are shared."""
+        with self._lock:
+            if self._closing or client.client_id in self.pages:
+                return
+        page = Page(
             self.runs,
             self.catalog,
-            gui=server.gui,
-            scene=server.scene,
+            gui=client.gui,
+            scene=client.scene,
             layers=self.layer_names,
-            cameras=lambda: [server, *server.get_clients().values()],
-            clients=lambda: list(server.get_clients().values()),
-            atomic=server.atomic,
+            cameras=lambda: [client],
+            clients=lambda: [client],
+            atomic=client.atomic,
             scenario=self.first_scenario,
             limits=self.initial_limits,
             out_dir=self.out_dir,
         )
+        with self._lock:
+            closing = self._closing
+            if not closing:
+                self.pages[client.client_id] = page
+        if closing:
+            page.close()
+            return
+        page.refresh()
+
+    def _disconnect(self, client: Any) -> None:
+        with self._lock:
+            page = self.pages.pop(client.client_id, None)
+        if page is not None:
+            page.close()
 
     @property
     def url(self) -> str:
@@ -157,15 +170,29 @@ class Inspector:
 
     @property
     def last_error(self) -> str | None:
-        with self.page.lock:
-            own = self.page.error
-        return own or self.runs.last_error
+        return self.runs.last_error
 
     def wait_idle(self, timeout: float = 60.0) -> bool:
-        return self.page.wait_idle(timeout)
+        """Block until every wanted run and baseline is done (or failed), then redraw
+        every page."""
+        end = time.monotonic() + timeout
+        while not self.runs.idle():
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.05)
+        with self._lock:
+            pages = list(self.pages.values())
+        for p in pages:
+            p.refresh(wait=True)
+        return True
 
     def close(self) -> None:
-        self.page.close()
+        with self._lock:
+            self._closing = True
+            pages = list(self.pages.values())
+            self.pages.clear()
+        for p in pages:
+            p.close()
         self.runs.close()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()

@@ -1,14 +1,15 @@
-"""The inspector fixture: one for every inspector test module.
+"""The inspector fixtures: one for every inspector test module.
 
 A module sets `INSPECTOR = {...}` (the Inspector's arguments besides the port) and
 `INSPECTOR_PER_TEST = True` when each test needs a fresh inspector (the default: one per
-module). `"scenario_dir": True` passes the module's `scenario_dir` fixture.
+module). `"scenario_dir": True` passes the module's `scenario_dir` fixture. `page` is the
+page of a headless client connected to that inspector.
 """
 
 from __future__ import annotations
 
 import pytest
-from inspectkit import serving
+from inspectkit import headless, serving
 
 
 def _arguments(request, tmp_path) -> dict:
@@ -20,15 +21,26 @@ def _arguments(request, tmp_path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def module_insp(request, tmp_path_factory):
+def module_served(request, tmp_path_factory):
     with serving(**_arguments(request, tmp_path_factory.mktemp("rec"))) as insp:
-        yield insp
+        with headless(insp) as page:
+            yield insp, page
 
 
 @pytest.fixture
-def insp(request, tmp_path):
+def served(request, tmp_path):
     if not getattr(request.module, "INSPECTOR_PER_TEST", False):
-        yield request.getfixturevalue("module_insp")
+        yield request.getfixturevalue("module_served")
         return
-    with serving(**_arguments(request, tmp_path)) as fresh:
-        yield fresh
+    with serving(**_arguments(request, tmp_path)) as insp, headless(insp) as page:
+        yield insp, page
+
+
+@pytest.fixture
+def insp(served):
+    return served[0]
+
+
+@pytest.fixture
+def page(served):
+    return served[1]

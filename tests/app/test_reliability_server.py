@@ -17,15 +17,11 @@ import time
 from dataclasses import replace as dc_replace
 from pathlib import Path
 
-import msgspec
 import numpy as np
 import psutil
 import pytest
 import shapely
-import viser
-import websockets
-import zstandard
-from inspectkit import valid_count
+from inspectkit import Client, headless, replay_ready, serving, valid_count
 
 from occluscope.app.inspector import Inspector
 from occluscope.app.inspector.serving import INITIAL_LIMITS
@@ -38,106 +34,6 @@ SCENARIO = "parked-cars-pedestrian"
 INSPECTOR = {"scenario": SCENARIO, "scenario_dir": True, "max_time": MAX_TIME, "max_runs": 4}
 INSPECTOR_PER_TEST = True
 
-CAMERA = {
-    "type": "ViewerCameraMessage",
-    "wxyz": [1.0, 0.0, 0.0, 0.0],
-    "position": [0.0, 0.0, 80.0],
-    "fov": 1.0,
-    "near": 0.01,
-    "far": 1000.0,
-    "image_height": 600,
-    "image_width": 800,
-    "look_at": [0.0, 0.0, 0.0],
-    "up_direction": [0.0, 1.0, 0.0],
-}
-
-
-def decode(raw: bytes) -> list[dict]:
-    n_inner = int.from_bytes(raw[:8], "little")
-    n_comp = int.from_bytes(raw[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + n_comp], max_output_size=n_inner)
-    return msgspec.msgpack.decode(inner)["messages"]
-
-
-class Client:
-    """A headless viser client: keeps the GUI state it is told about."""
-
-    def __init__(self, ws) -> None:
-        self.ws = ws
-        self.messages = 0
-        self.types: dict[str, int] = {}
-        self.by_label: dict[str, str] = {}  # GUI label -> uuid
-        self.props: dict[str, dict] = {}  # uuid -> latest props (value under "value")
-        self.replay_done = False
-        self.replay_messages = 0
-
-    @classmethod
-    async def connect(cls, port: int, insp: Inspector | None = None) -> Client:
-        n = len(insp.server.get_clients()) if insp is not None else 0
-        ws = await websockets.connect(
-            f"ws://127.0.0.1:{port}",
-            subprotocols=[f"viser-v{viser.__version__}"],
-            max_size=None,
-            open_timeout=10,
-        )
-        c = cls(ws)
-        await ws.send(msgspec.msgpack.encode(CAMERA))
-        if insp is not None:  # wait until viser counts it (else its GUI updates are lost)
-            assert await c.pump(replay_ready, 20), c.types
-            assert await c.pump(lambda _: len(insp.server.get_clients()) > n, 10)
-        return c
-
-    def _take(self, m: dict) -> None:
-        self.messages += 1
-        t = m["type"]
-        self.types[t] = self.types.get(t, 0) + 1
-        if not self.replay_done:
-            self.replay_messages += 1
-        if t == "ReplayDoneMessage":
-            self.replay_done = True
-        elif t.startswith("Gui") and isinstance(m.get("props"), dict) and "uuid" in m:
-            p = dict(m["props"])
-            if "value" in m:
-                p["value"] = m["value"]
-            self.props[m["uuid"]] = p
-            if p.get("label"):
-                self.by_label[p["label"]] = m["uuid"]
-        elif t == "GuiUpdateMessage":
-            self.props.setdefault(m["uuid"], {}).update(m["updates"])
-
-    async def pump(self, until=lambda c: False, seconds: float = 10.0) -> bool:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            if until(self):
-                return True
-            try:
-                raw = await asyncio.wait_for(self.ws.recv(), timeout=0.2)
-            except TimeoutError:
-                continue
-            for m in decode(raw):
-                self._take(m)
-        return until(self)
-
-    async def set(self, label: str, value, **extra) -> None:
-        msg = {"type": "GuiUpdateMessage", "uuid": self.by_label[label]}
-        msg["updates"] = {"value": value, **extra}
-        await self.ws.send(msgspec.msgpack.encode(msg))
-        # a browser shows what it sent; viser echoes an update to the other clients only
-        self.props[msg["uuid"]]["value"] = value
-
-    def value(self, label: str):
-        return self.props[self.by_label[label]].get("value")
-
-    def markdown(self, uuid: str) -> str:
-        return self.props.get(uuid, {}).get("_markdown", "")
-
-    async def close(self) -> None:
-        await self.ws.close()
-
-
-def replay_ready(c: Client) -> bool:
-    return c.replay_done and "cp max" in c.by_label and c.types.get("MeshMessage", 0) > 0
-
 
 def rss_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -146,29 +42,29 @@ def rss_mb() -> float:
     return psutil.Process().memory_info().rss / 2**20
 
 
-def expected_valid(insp: Inspector) -> int:
+def expected_valid(insp: Inspector, page) -> int:
     """The valid count recomputed from the wanted run and the wanted limits."""
-    with insp.page.lock:
-        run = insp.runs[insp.page.wanted_key()]
-        frame = run.frames[min(insp.page.step, len(run.frames) - 1)]
-        limits = dict(insp.page.limits) if insp.page.occlusion else {}
+    with page.lock:
+        run = insp.runs[page.wanted_key()]
+        frame = run.frames[min(page.step, len(run.frames) - 1)]
+        limits = dict(page.limits) if page.occlusion else {}
     if frame.metrics is not None:
         frame = rejudge(frame, Thresholds.from_mapping(limits))
     return int(usable(frame).sum())
 
 
-def assert_converged(insp: Inspector, scenario: str, limits: dict, occlusion: bool = True):
-    assert insp.wait_idle(60), insp.page.panel.h_status.content
-    assert insp.page.scenario == scenario and insp.page.panel.h_scenario.value == scenario
-    assert insp.page.limits == limits and insp.page.occlusion == occlusion
-    want = insp.page.wanted_key()
-    assert insp.page.shown[scenario] == want  # the run on screen is the last setting's
-    assert "Ready" in insp.page.panel.h_status.content, insp.page.panel.h_status.content
-    assert valid_count(insp) == expected_valid(insp)
-    for name, h in insp.page.panel.h_enable.items():
+def assert_converged(insp: Inspector, page, scenario: str, limits: dict, occlusion: bool = True):
+    assert insp.wait_idle(60), page.panel.h_status.content
+    assert page.scenario == scenario and page.panel.h_scenario.value == scenario
+    assert page.limits == limits and page.occlusion == occlusion
+    want = page.wanted_key()
+    assert page.shown[scenario] == want  # the run on screen is the last setting's
+    assert "Ready" in page.panel.h_status.content, page.panel.h_status.content
+    assert valid_count(page) == expected_valid(insp, page)
+    for name, h in page.panel.h_enable.items():
         assert h.value == (name in limits)
         if name in limits:
-            assert insp.page.panel.h_value[name].value == pytest.approx(limits[name])
+            assert page.panel.h_value[name].value == pytest.approx(limits[name])
 
 
 @pytest.fixture
@@ -199,28 +95,24 @@ def test_binds_127_0_0_1_by_default(insp):
 
 
 def test_websocket_clients_and_rapid_threshold_updates(insp):
-    """Four websocket clients at once each get the whole scene, then send 100 slider
-    and checkbox updates each in a burst (400 in all); the server converges to the last
-    one and every client is told the final value."""
+    """Four websocket clients at once each get a page of their own, then send 100 slider
+    and checkbox updates each in a burst (400 in all); every page converges to the last
+    value its own client sent, and no client is told another's value."""
     n_clients, per_client = 4, 100
     errors: list[BaseException] = []
     hook = threading.excepthook
     threading.excepthook = lambda a: errors.append(a.exc_value)
-    final = 0.37
-    fences: list[int] = []  # one entry per fence update the server has applied
-    insp.page.panel.h_pick.on_update(lambda _: fences.append(1))
+    finals = [round(0.31 + 0.02 * k, 2) for k in range(n_clients)]
+    fences: dict[int, int] = {}  # page index -> fence updates the server has applied
 
     async def session() -> list[Client]:
-        clients = await asyncio.gather(*(Client.connect(insp.port) for _ in range(n_clients)))
-        ok = await asyncio.gather(*(c.pump(replay_ready, 20) for c in clients))
-        assert all(ok), [c.types for c in clients]
-        for c in clients:
+        clients = []
+        for _ in range(n_clients):  # one at a time: each client learns which page is its
+            clients.append(await Client.connect(insp.port, insp))
+        for k, c in enumerate(clients):
             assert c.value("cp max") == pytest.approx(0.3)
-        # viser counts a client once its camera message is handled (after the replay)
-        await asyncio.gather(
-            *(c.pump(lambda _: len(insp.server.get_clients()) >= n_clients, 10) for c in clients)
-        )
-        assert len(insp.server.get_clients()) == n_clients
+            c.page.panel.h_pick.on_update(lambda _, k=k: fences.__setitem__(k, 1))
+        assert len({id(c.page) for c in clients}) == n_clients
 
         async def burst(k: int, c: Client) -> None:
             rng = random.Random(k)
@@ -236,34 +128,37 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
         await asyncio.gather(*(burst(k, c) for k, c in enumerate(clients)))
         took = time.perf_counter() - t
         assert took < 10, took
-        # Clients have no common order: wait until the server has taken every client's
-        # burst (a fence per client; viser applies one connection's updates in order)...
+        # wait until the server has taken every client's burst (viser applies one
+        # connection's updates in order), then each client's last word
         for k, c in enumerate(clients):
             await c.set("Candidate", 1000 + k)
         fenced = await clients[0].pump(lambda _: len(fences) >= n_clients)
         assert fenced, fences
-        # ... then the last word: client 0 turns the cp limit on at `final`
-        await clients[0].set("Limit cp", True)
-        await clients[0].set("cp max", final)
+        for k, c in enumerate(clients):
+            await c.set("Limit cp", True)
+            await c.set("cp max", finals[k])
         told = await asyncio.gather(
             *(
-                c.pump(lambda c: c.value("cp max") == final and c.value("Limit cp"), 15)
-                for c in clients
+                c.pump(lambda c, k=k: c.value("cp max") == finals[k] and c.value("Limit cp"), 15)
+                for k, c in enumerate(clients)
             )
         )
         assert all(told), [(c.value("cp max"), c.value("Limit cp")) for c in clients]
+        for k, c in enumerate(clients):
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline and c.page.limits.get("cp") != finals[k]:
+                await asyncio.sleep(0.05)
+        assert insp.wait_idle(120)
+        for k, c in enumerate(clients):
+            assert_converged(insp, c.page, SCENARIO, {**INITIAL_LIMITS, "cp": finals[k]})
         return clients
 
     try:
         clients = asyncio.run(session_with_close(session))
     finally:
         threading.excepthook = hook
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and insp.page.limits.get("cp") != final:
-        time.sleep(0.05)
-    assert_converged(insp, SCENARIO, {**INITIAL_LIMITS, "cp": final})
-    for c in clients:
-        assert c.value("cp max") == final and c.value("Limit cp") is True
+    for k, c in enumerate(clients):
+        assert c.value("cp max") == finals[k] and c.value("Limit cp") is True
     assert not errors, errors
     assert not insp.failed and insp.last_error is None
     print(
@@ -278,7 +173,7 @@ async def session_with_close(fn):
     return clients
 
 
-def test_hundreds_of_updates_from_threads_converge(insp):
+def test_hundreds_of_updates_from_threads_converge(insp, page):
     """Eight threads change thresholds, the occlusion toggle, the timestep and the
     scenario 600 times in all, as viser's callback pool would; no exception, no
     deadlock, and the view shows the last setting."""
@@ -294,16 +189,16 @@ def test_hundreds_of_updates_from_threads_converge(insp):
                 r = rng.random()
                 n = rng.choice(names)
                 if r < 0.6:
-                    lo, hi = insp.page.panel.h_value[n].min, insp.page.panel.h_value[n].max
-                    insp.page.panel.h_value[n].value = round(rng.uniform(lo, hi), 2)
+                    lo, hi = page.panel.h_value[n].min, page.panel.h_value[n].max
+                    page.panel.h_value[n].value = round(rng.uniform(lo, hi), 2)
                 elif r < 0.8:
-                    insp.page.panel.h_enable[n].value = not insp.page.panel.h_enable[n].value
+                    page.panel.h_enable[n].value = not page.panel.h_enable[n].value
                 elif r < 0.9:
-                    insp.page.panel.h_step.value = rng.randint(0, 5)
+                    page.panel.h_step.value = rng.randint(0, 5)
                 elif r < 0.95:
-                    insp.page.panel.h_occlusion.value = not insp.page.panel.h_occlusion.value
+                    page.panel.h_occlusion.value = not page.panel.h_occlusion.value
                 else:
-                    insp.page.panel.h_scenario.value = rng.choice([SCENARIO, "extra"])
+                    page.panel.h_scenario.value = rng.choice([SCENARIO, "extra"])
         except BaseException as e:  # noqa: BLE001
             errors.append(e)
 
@@ -317,11 +212,11 @@ def test_hundreds_of_updates_from_threads_converge(insp):
     assert not any(th.is_alive() for th in threads), "deadlock: a GUI callback never returned"
     assert not errors, errors
     assert took < 20, took
-    insp.page.panel.h_scenario.value = "extra"
-    insp.page.panel.set_limits({"ttc": 2.5, "cp": 0.15}, occlusion=True)
-    insp.page.panel.h_step.value = 3
-    assert_converged(insp, "extra", {"ttc": 2.5, "cp": 0.15})
-    assert insp.page.step == 3
+    page.panel.h_scenario.value = "extra"
+    page.panel.set_limits({"ttc": 2.5, "cp": 0.15}, occlusion=True)
+    page.panel.h_step.value = 3
+    assert_converged(insp, page, "extra", {"ttc": 2.5, "cp": 0.15})
+    assert page.step == 3
     assert not insp.failed, insp.failed
     print(f"\n600 threaded updates in {took:.1f} s; stats {insp.stats}")
 
@@ -336,19 +231,22 @@ def test_long_session_memory_stays_flat(scenario_dir, tmp_path):
     max_runs = 4
     scenarios = [SCENARIO, "extra", "parked-cars-pedestrian-clear", "left-turn-cyclist"]
     rng = random.Random(8)
-    with Inspector(
-        SCENARIO, scenario_dir, port=0, max_time=MAX_TIME, out_dir=tmp_path, max_runs=max_runs
-    ) as insp:
+    with (
+        serving(
+            SCENARIO, scenario_dir, max_time=MAX_TIME, out_dir=tmp_path, max_runs=max_runs
+        ) as insp,
+        headless(insp) as page,
+    ):
 
         def cycle(n: int) -> None:
             for _ in range(n):
-                insp.page.panel.h_scenario.value = rng.choice(scenarios)
+                page.panel.h_scenario.value = rng.choice(scenarios)
                 name = rng.choice(["cp", "harm", "risk", "ttc", "dce"])
-                lo, hi = insp.page.panel.h_value[name].min, insp.page.panel.h_value[name].max
-                insp.page.panel.set_limits({name: round(rng.uniform(lo, hi), 2)})
+                lo, hi = page.panel.h_value[name].min, page.panel.h_value[name].max
+                page.panel.set_limits({name: round(rng.uniform(lo, hi), 2)})
                 if rng.random() < 0.7:
-                    assert insp.wait_idle(60), insp.page.panel.h_status.content
-                insp.page.panel.h_step.value = rng.randint(0, 9)
+                    assert insp.wait_idle(60), page.panel.h_status.content
+                page.panel.h_step.value = rng.randint(0, 9)
 
         async def replay_size() -> int:
             c = await Client.connect(insp.port)
@@ -385,7 +283,7 @@ def test_long_session_memory_stays_flat(scenario_dir, tmp_path):
 # --------------------------------------------------------------------------- faults
 
 
-def test_run_that_raises_shows_the_error_and_server_stays_usable(insp, monkeypatch):
+def test_run_that_raises_shows_the_error_and_server_stays_usable(insp, page, monkeypatch):
     import occluscope.core.simulation as sim
 
     real = sim.simulate
@@ -401,32 +299,35 @@ def test_run_that_raises_shows_the_error_and_server_stays_usable(insp, monkeypat
 
     async def watch(expect: str) -> Client:
         c = await Client.connect(insp.port, insp)
-        uuid = insp.page.panel.h_status._impl.uuid
+        uuid = c.page.panel.h_status._impl.uuid
         monkeypatch.setattr(sim, "simulate", broken)
-        insp.page.panel.set_limits({"harm": 0.2, "cp": 0.21})
+        c.page.panel.set_limits({"harm": 0.2, "cp": 0.21})
         ok = await c.pump(lambda c: expect in c.markdown(uuid), 20)
         await c.close()
         assert ok, c.markdown(uuid)
         return c
 
-    asyncio.run(watch("planted failure"))
+    asyncio.run(watch("planted failure"))  # a client's page sees its run fail
     assert insp.wait_idle(30)
-    status = insp.page.panel.h_status.content
+    # another page asking for the same setting is shown the failure (not run again)
+    page.panel.set_limits({"harm": 0.2, "cp": 0.21})
+    assert insp.wait_idle(30)
+    status = page.panel.h_status.content
     assert "Run failed" in status and "planted failure inside the simulation" in status
-    key = insp.page.wanted_key()
+    key = page.wanted_key()
     assert "planted failure" in insp.failed[key]
     # the server lives on: fix the fault, change a setting, get a run
     monkeypatch.setattr(sim, "simulate", real)
-    insp.page.panel.set_limits({"harm": 0.2, "cp": 0.22})
-    assert_converged(insp, SCENARIO, {"harm": 0.2, "cp": 0.22})
-    assert "Run failed" not in insp.page.panel.h_status.content
+    page.panel.set_limits({"harm": 0.2, "cp": 0.22})
+    assert_converged(insp, page, SCENARIO, {"harm": 0.2, "cp": 0.22})
+    assert "Run failed" not in page.panel.h_status.content
     # and back to the failed setting: it is retried only when asked, the error is kept
-    insp.page.panel.set_limits({"harm": 0.2, "cp": 0.21})
+    page.panel.set_limits({"harm": 0.2, "cp": 0.21})
     assert insp.wait_idle(30)
-    assert "planted failure" in insp.page.panel.h_status.content
+    assert "planted failure" in page.panel.h_status.content
 
 
-def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkeypatch):
+def test_hostile_client_values_are_rejected(insp, page, scenario_dir, tmp_path, monkeypatch):
     """A client sends a dropdown value that is a path (inside and outside the scenario
     folder, relative, absolute), injects its own dropdown options, and out-of-range or
     non-finite slider values. No path is ever loaded, the server keeps working."""
@@ -464,21 +365,22 @@ def test_hostile_client_values_are_rejected(insp, scenario_dir, tmp_path, monkey
         return c
 
     c = asyncio.run(session_one(attack))
-    assert insp.wait_idle(30), insp.page.panel.h_status.content
+    victim = c.page
+    assert insp.wait_idle(30), victim.panel.h_status.content
     assert not any("secret" in p or "passwd" in p for p in loaded), loaded
-    assert insp.page.scenario == SCENARIO and insp.page.panel.h_scenario.value == SCENARIO
+    assert victim.scenario == SCENARIO and victim.panel.h_scenario.value == SCENARIO
     assert all("secret" not in n for n in insp.catalog.names())
-    assert list(insp.page.panel.h_scenario.options) == insp.catalog.names()
+    assert list(victim.panel.h_scenario.options) == insp.catalog.names()
     assert c.value("Scenario") == SCENARIO  # the client was told the value it may have
-    cp = insp.page.limits.get("cp")
-    assert cp is None or 0.0 <= cp <= 1.0, insp.page.limits
+    cp = victim.limits.get("cp")
+    assert cp is None or 0.0 <= cp <= 1.0, victim.limits
     assert not insp.failed, insp.failed
     assert insp.last_error is None, insp.last_error
     # a legitimate choice still works
-    insp.page.panel.h_scenario.value = "extra"
+    page.panel.h_scenario.value = "extra"
     assert insp.wait_idle(60)
-    assert insp.page.scenario == "extra" and any(p.endswith("extra.xml") for p in loaded)
-    assert valid_count(insp) == expected_valid(insp)
+    assert page.scenario == "extra" and any(p.endswith("extra.xml") for p in loaded)
+    assert valid_count(page) == expected_valid(insp, page)
 
 
 async def session_one(fn):
@@ -509,17 +411,19 @@ def test_broken_files_in_the_scenario_folder_show_errors(tmp_path, capfd):
     (d / "truncated.xml").write_text((d / "good.xml").read_text()[:5000])
     goal = dc_replace(good.problem.goal, area=shapely.box(-LANE + 0.5, -BOX - 40, -0.5, -BOX - 30))
     write_world(dc_replace(good, problem=dc_replace(good.problem, goal=goal)), d / "noway.xml")
-    with Inspector("good", d, port=0, max_time=MAX_TIME, out_dir=tmp_path) as insp:
-        assert insp.wait_idle(60)
-        insp.page.panel.h_scenario.value = "truncated"
+    with (
+        serving("good", d, max_time=MAX_TIME, out_dir=tmp_path) as insp,
+        headless(insp) as page,
+    ):
+        page.panel.h_scenario.value = "truncated"
         assert insp.wait_idle(30)
-        assert "**Error:**" in insp.page.panel.h_status.content
-        assert "truncated.xml: truncated or malformed XML" in insp.page.panel.h_status.content
-        insp.page.panel.h_scenario.value = "noway"
+        assert "**Error:**" in page.panel.h_status.content
+        assert "truncated.xml: truncated or malformed XML" in page.panel.h_status.content
+        page.panel.h_scenario.value = "noway"
         assert insp.wait_idle(30)
-        assert "Run failed" in insp.page.panel.h_status.content
-        assert "goal cannot be reached" in insp.page.panel.h_status.content
-        insp.page.panel.h_scenario.value = "good"
-        assert_converged(insp, "good", dict(INITIAL_LIMITS))
+        assert "Run failed" in page.panel.h_status.content
+        assert "goal cannot be reached" in page.panel.h_status.content
+        page.panel.h_scenario.value = "good"
+        assert_converged(insp, page, "good", dict(INITIAL_LIMITS))
     err = capfd.readouterr().err
     assert "Traceback" not in err, err

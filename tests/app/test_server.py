@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from inspectkit import critical_step, ego_xy, valid_count
+from inspectkit import critical_step, ego_xy, headless, serving, valid_count
 
 from occluscope.app.common import UserError
 from occluscope.app.inspector import Inspector
@@ -56,8 +56,8 @@ def test_cli_busy_port_one_line(capsys):
     assert code == 2 and len(err) == 1 and "already in use" in err[0]
 
 
-def test_scene_has_every_layer_and_ready_status(insp):
-    names = insp.page.scene.sink.names
+def test_scene_has_every_layer_and_ready_status(insp, page):
+    names = page.scene.sink.names
     for n in (
         "road/lanelets",
         "road/reference",
@@ -67,124 +67,110 @@ def test_scene_has_every_layer_and_ready_status(insp):
         "obstacles/detected",
     ):
         assert n in names, n
-    assert "Ready" in insp.page.panel.h_status.content
-    assert insp.page.panel.h_progress.value == 100.0
-    assert valid_count(insp) >= 0
-    assert (
-        "candidates" in insp.page.panel.h_facts.content
-        and "timings" in insp.page.panel.h_facts.content
-    )
-    assert (
-        "current" in insp.page.panel.h_summary.content
-        and "baseline" in insp.page.panel.h_summary.content
-    )
+    assert "Ready" in page.panel.h_status.content
+    assert page.panel.h_progress.value == 100.0
+    assert valid_count(page) >= 0
+    assert "candidates" in page.panel.h_facts.content and "timings" in page.panel.h_facts.content
+    assert "current" in page.panel.h_summary.content and "baseline" in page.panel.h_summary.content
 
 
-def test_timestep_moves_ego_and_slider_range(insp):
-    n = insp.page.n_frames()
-    assert n > 5 and insp.page.panel.h_step.max == n - 1
-    insp.page.panel.h_step.value = 0
-    a = ego_xy(insp)
-    insp.page.panel.h_step.value = n - 1
-    b = ego_xy(insp)
+def test_timestep_moves_ego_and_slider_range(insp, page):
+    n = page.n_frames()
+    assert n > 5 and page.panel.h_step.max == n - 1
+    page.panel.h_step.value = 0
+    a = ego_xy(page)
+    page.panel.h_step.value = n - 1
+    b = ego_xy(page)
     assert np.linalg.norm(b - a) > 1.0
-    insp.page.panel.step_by(-1)
-    assert insp.page.step == n - 2
-    insp.page.panel.h_step.value = 0
+    page.panel.step_by(-1)
+    assert page.step == n - 2
+    page.panel.h_step.value = 0
 
 
-def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp):
-    insp.page.panel.set_limits({"harm": 1.0})
+def test_threshold_rejudges_at_once_then_reruns_keeping_the_timestep(insp, page):
+    page.panel.set_limits({"harm": 1.0})
     assert insp.wait_idle(120)
-    k = critical_step(insp)
-    insp.page.panel.h_step.value = k
-    loose = valid_count(insp)
-    old_key = insp.page.shown[insp.page.scenario]
+    k = critical_step(insp, page)
+    page.panel.h_step.value = k
+    loose = valid_count(page)
+    old_key = page.shown[page.scenario]
     t0 = time.perf_counter()
-    insp.page.panel.set_limits(
-        {"harm": 0.0, "cp": 0.0}
-    )  # re-judged synchronously on the stored table
-    strict = valid_count(insp)
+    page.panel.set_limits({"harm": 0.0, "cp": 0.0})  # re-judged synchronously on the stored table
+    strict = valid_count(page)
     assert strict < loose
     assert insp.wait_idle(120)
     took = time.perf_counter() - t0
-    new_key = insp.page.shown[insp.page.scenario]
-    assert new_key == insp.page.wanted_key() != old_key
-    assert insp.page.previous[insp.page.scenario] == old_key
-    assert insp.page.step == k and int(insp.page.panel.h_step.value) == k
-    assert "previous" in insp.page.panel.h_summary.content
+    new_key = page.shown[page.scenario]
+    assert new_key == page.wanted_key() != old_key
+    assert page.previous[page.scenario] == old_key
+    assert page.step == k and int(page.panel.h_step.value) == k
+    assert "previous" in page.panel.h_summary.content
     print(f"threshold change to new run shown: {took:.2f} s")
 
 
-def test_trajectory_inspector_by_rank_and_index(insp):
-    insp.page.panel.set_limits({"harm": 0.0})
+def test_trajectory_inspector_by_rank_and_index(insp, page):
+    page.panel.set_limits({"harm": 0.0})
     insp.wait_idle(120)
-    insp.page.panel.h_pick_mode.value = "rank"
-    insp.page.panel.h_pick.value = 0
-    insp.page.refresh(wait=True)
-    text = insp.page.panel.h_inspect.content
+    page.panel.h_pick_mode.value = "rank"
+    page.panel.h_pick.value = 0
+    page.refresh(wait=True)
+    text = page.panel.h_inspect.content
     assert "rank 0" in text and "cost" in text and "| harm |" in text
-    insp.page.panel.h_pick_mode.value = "index"
-    insp.page.panel.h_pick.value = 2
-    insp.page.refresh(wait=True)
-    assert "**#2**" in insp.page.panel.h_inspect.content
-    assert "trajectories/selected" in insp.page.scene.sink.names
+    page.panel.h_pick_mode.value = "index"
+    page.panel.h_pick.value = 2
+    page.refresh(wait=True)
+    assert "**#2**" in page.panel.h_inspect.content
+    assert "trajectories/selected" in page.scene.sink.names
     # a candidate inside the funnel lists its metrics and failed limits; one rejected
     # before it (infeasible or colliding) says so instead of a column of n/a
-    insp.page.refresh(wait=True)
-    frame = insp.page.view().frame
+    page.refresh(wait=True)
+    frame = page.view().frame
     inside = np.flatnonzero(frame.feasible & frame.collision_free)
     outside = np.flatnonzero(~(frame.feasible & frame.collision_free))
     assert inside.size and outside.size
-    insp.page.panel.h_pick.value = int(inside[0])
-    insp.page.refresh(wait=True)
-    assert "failed limits:" in insp.page.panel.h_inspect.content
-    insp.page.panel.h_pick.value = int(outside[0])
-    insp.page.refresh(wait=True)
-    text = insp.page.panel.h_inspect.content
+    page.panel.h_pick.value = int(inside[0])
+    page.refresh(wait=True)
+    assert "failed limits:" in page.panel.h_inspect.content
+    page.panel.h_pick.value = int(outside[0])
+    page.refresh(wait=True)
+    text = page.panel.h_inspect.content
     assert "metrics not evaluated" in text and "| harm |" not in text
-    insp.page.panel.h_pick.value = 0
+    page.panel.h_pick.value = 0
 
 
-def test_out_of_range_inputs_are_corrected_with_a_message(insp):
+def test_out_of_range_inputs_are_corrected_with_a_message(insp, page):
     assert insp.wait_idle(120)
-    insp.page.panel.h_value["btn"].value = -5.0
-    insp.page.refresh(wait=True)
-    assert insp.page.panel.h_value["btn"].value == 0.0
-    assert (
-        "Input corrected:** btn max: -5 is outside 0..3, using 0"
-        in insp.page.panel.h_status.content
-    )
-    insp.page.panel.h_value["btn"].value = 0.5  # a good value clears the message
-    insp.page.refresh(wait=True)
-    assert "Input corrected" not in insp.page.panel.h_status.content
-    n = insp.page.n_frames()
-    insp.page.panel.h_step.value = 99999
-    insp.page.refresh(wait=True)
-    assert (
-        f"Timestep: 99999 is outside 0..{n - 1}, showing {n - 1}"
-        in insp.page.panel.h_status.content
-    )
-    insp.page.panel.h_step.value = 0
-    insp.page.refresh(wait=True)
-    assert "Input corrected" not in insp.page.panel.h_status.content
-    insp.page.panel.h_pick_mode.value = "index"
-    insp.page.panel.h_pick.value = 99999
-    insp.page.refresh(wait=True)
-    m = insp.page.view().frame.candidates.n
-    assert insp.page.panel.h_pick.value == m - 1  # the field shows the candidate actually shown
-    assert f"**#{m - 1}**" in insp.page.panel.h_inspect.content
-    assert f"Candidate: 99999 is outside 0..{m - 1}" in insp.page.panel.h_status.content
-    insp.page.panel.h_pick.value = 0
-    insp.page.refresh(wait=True)
-    assert "Input corrected" not in insp.page.panel.h_status.content
+    page.panel.h_value["btn"].value = -5.0
+    page.refresh(wait=True)
+    assert page.panel.h_value["btn"].value == 0.0
+    assert "Input corrected:** btn max: -5 is outside 0..3, using 0" in page.panel.h_status.content
+    page.panel.h_value["btn"].value = 0.5  # a good value clears the message
+    page.refresh(wait=True)
+    assert "Input corrected" not in page.panel.h_status.content
+    n = page.n_frames()
+    page.panel.h_step.value = 99999
+    page.refresh(wait=True)
+    assert f"Timestep: 99999 is outside 0..{n - 1}, showing {n - 1}" in page.panel.h_status.content
+    page.panel.h_step.value = 0
+    page.refresh(wait=True)
+    assert "Input corrected" not in page.panel.h_status.content
+    page.panel.h_pick_mode.value = "index"
+    page.panel.h_pick.value = 99999
+    page.refresh(wait=True)
+    m = page.view().frame.candidates.n
+    assert page.panel.h_pick.value == m - 1  # the field shows the candidate actually shown
+    assert f"**#{m - 1}**" in page.panel.h_inspect.content
+    assert f"Candidate: 99999 is outside 0..{m - 1}" in page.panel.h_status.content
+    page.panel.h_pick.value = 0
+    page.refresh(wait=True)
+    assert "Input corrected" not in page.panel.h_status.content
 
 
-def test_camera_starts_near_the_ego_on_long_streets(insp):
+def test_camera_starts_near_the_ego_on_long_streets(insp, page):
     from occluscope.app.inspector.scene import route_bounds
 
-    world = insp.runs.worlds[insp.page.scenario]
-    ref = insp.runs.refs[insp.page.scenario]
+    world = insp.runs.worlds[page.scenario]
+    ref = insp.runs.refs[page.scenario]
     x0, y0, x1, y1 = route_bounds(world, ref)
     whole = route_bounds(world, ref, ahead=1e9)
     assert max(x1 - x0, y1 - y0) < max(whole[2] - whole[0], whole[3] - whole[1])
@@ -192,52 +178,52 @@ def test_camera_starts_near_the_ego_on_long_streets(insp):
     assert x0 <= p.x <= x1 and y0 <= p.y <= y1
 
 
-def test_layer_and_hidden_toggles(insp):
-    insp.page.panel.h_layer["visibility"].value = False
-    assert insp.page.scene.sink._layers["visibility"].visible is False
-    insp.page.panel.h_layer["visibility"].value = True
-    assert insp.page.scene.sink._layers["visibility"].visible is True
-    insp.page.panel.h_hidden.value = False
-    insp.page.refresh(wait=True)
-    assert "obstacles/hidden" not in insp.page.scene.sink.names
-    insp.page.panel.h_hidden.value = True
-    insp.page.refresh(wait=True)
-    assert "obstacles/hidden" in insp.page.scene.sink.names
+def test_layer_and_hidden_toggles(insp, page):
+    page.panel.h_layer["visibility"].value = False
+    assert page.scene.sink._layers["visibility"].visible is False
+    page.panel.h_layer["visibility"].value = True
+    assert page.scene.sink._layers["visibility"].visible is True
+    page.panel.h_hidden.value = False
+    page.refresh(wait=True)
+    assert "obstacles/hidden" not in page.scene.sink.names
+    page.panel.h_hidden.value = True
+    page.refresh(wait=True)
+    assert "obstacles/hidden" in page.scene.sink.names
 
 
-def test_client_cannot_load_an_arbitrary_path(insp):
-    before = insp.page.scenario
-    insp.page.panel.h_scenario.value = "/etc/passwd"
-    assert insp.page.scenario == before and insp.page.panel.h_scenario.value == before
+def test_client_cannot_load_an_arbitrary_path(insp, page):
+    before = page.scenario
+    page.panel.h_scenario.value = "/etc/passwd"
+    assert page.scenario == before and page.panel.h_scenario.value == before
 
 
-def test_rapid_changes_from_many_threads_converge(insp):
+def test_rapid_changes_from_many_threads_converge(insp, page):
     errors = []
 
     def hammer(k: int) -> None:
         try:
             for j in range(25):
-                insp.page.panel.h_value["harm"].value = round(0.01 * ((k * 25 + j) % 90), 2)
+                page.panel.h_value["harm"].value = round(0.01 * ((k * 25 + j) % 90), 2)
         except Exception as e:  # noqa: BLE001
             errors.append(e)
 
-    insp.page.panel.h_enable["harm"].value = True
+    page.panel.h_enable["harm"].value = True
     started = insp.stats["runs_started"]
     ts = [threading.Thread(target=hammer, args=(k,)) for k in range(8)]
     for t in ts:
         t.start()
     for t in ts:
         t.join(30)
-    insp.page.panel.h_value["harm"].value = 0.37  # the last word
+    page.panel.h_value["harm"].value = 0.37  # the last word
     assert not errors
     assert insp.wait_idle(120)
-    assert insp.page.limits.get("harm") == 0.37
-    assert insp.page.shown[insp.page.scenario] == insp.page.wanted_key()
+    assert page.limits.get("harm") == 0.37
+    assert page.shown[page.scenario] == page.wanted_key()
     assert insp.stats["runs_started"] - started < 200 / 4  # coalesced, not one per update
     assert len(insp.runs) <= insp.max_runs
 
 
-def test_failing_run_shows_error_and_server_stays_usable(insp, monkeypatch):
+def test_failing_run_shows_error_and_server_stays_usable(insp, page, monkeypatch):
     import occluscope.core.simulation as sim
 
     real = sim.simulate
@@ -246,34 +232,31 @@ def test_failing_run_shows_error_and_server_stays_usable(insp, monkeypatch):
         raise RuntimeError("boom in the loop")
 
     monkeypatch.setattr(sim, "simulate", boom)
-    insp.page.panel.set_limits({"harm": 0.123})
+    page.panel.set_limits({"harm": 0.123})
     assert insp.wait_idle(30)
-    assert (
-        "Run failed" in insp.page.panel.h_status.content
-        and "boom" in insp.page.panel.h_status.content
-    )
+    assert "Run failed" in page.panel.h_status.content and "boom" in page.panel.h_status.content
     monkeypatch.setattr(sim, "simulate", real)
-    insp.page.panel.set_limits({"harm": 0.124})
+    page.panel.set_limits({"harm": 0.124})
     assert insp.wait_idle(120)
-    assert "Ready" in insp.page.panel.h_status.content
+    assert "Ready" in page.panel.h_status.content
 
 
-def test_save_recording(insp):
-    path = insp.page.save_recording()
+def test_save_recording(insp, page):
+    path = page.save_recording()
     assert path is not None and path.is_file() and path.suffix == ".rrd"
-    assert str(path.resolve()) in insp.page.panel.h_saved.content
+    assert str(path.resolve()) in page.panel.h_saved.content
 
 
-def test_playback_advances(insp):
-    insp.page.panel.h_step.value = 1
-    insp.page.panel.h_step.value = 0
-    insp.page.panel.h_speed.value = "2x"
-    insp.page.panel.toggle_play()
-    assert insp.page.playing and insp.page.panel.h_play.label == "Pause"
+def test_playback_advances(insp, page):
+    page.panel.h_step.value = 1
+    page.panel.h_step.value = 0
+    page.panel.h_speed.value = "2x"
+    page.panel.toggle_play()
+    assert page.playing and page.panel.h_play.label == "Pause"
     time.sleep(0.6)
-    insp.page.panel.toggle_play()
-    assert not insp.page.playing and insp.page.panel.h_play.label == "Play"
-    assert 2 <= insp.page.step < insp.page.n_frames()
+    page.panel.toggle_play()
+    assert not page.playing and page.panel.h_play.label == "Play"
+    assert 2 <= page.step < page.n_frames()
 
 
 def test_scenario_dir_and_switching(tmp_path):
@@ -282,20 +265,19 @@ def test_scenario_dir_and_switching(tmp_path):
 
     write_world(build("parked-cars-pedestrian-clear"), tmp_path / "my-street.xml")
     (tmp_path / "broken.xml").write_text("<not commonroad")
-    with Inspector("left-turn-cyclist", tmp_path, port=0, max_time=1.0) as insp:
-        assert "my-street" in insp.page.panel.h_scenario.options
-        assert "broken" in insp.page.panel.h_scenario.options
-        insp.page.panel.h_scenario.value = "my-street"
+    with serving("left-turn-cyclist", tmp_path, max_time=1.0) as insp, headless(insp) as page:
+        assert "my-street" in page.panel.h_scenario.options
+        assert "broken" in page.panel.h_scenario.options
+        page.panel.h_scenario.value = "my-street"
         assert insp.wait_idle(120)
-        assert insp.page.shown["my-street"] == insp.page.wanted_key()
-        insp.page.panel.h_scenario.value = "broken"
+        assert page.shown["my-street"] == page.wanted_key()
+        page.panel.h_scenario.value = "broken"
         insp.wait_idle(30)
         assert (
-            "Error" in insp.page.panel.h_status.content
-            and "broken.xml" in insp.page.panel.h_status.content
+            "Error" in page.panel.h_status.content and "broken.xml" in page.panel.h_status.content
         )
-        insp.page.panel.h_scenario.value = "my-street"  # still usable
-        assert insp.wait_idle(30) and "Ready" in insp.page.panel.h_status.content
+        page.panel.h_scenario.value = "my-street"  # still usable
+        assert insp.wait_idle(30) and "Ready" in page.panel.h_status.content
 
 
 def test_close_is_prompt_during_a_run():
