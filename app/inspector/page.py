@@ -184,6 +184,10 @@ class Page:
             with contextlib.suppress(Exception):  # a gone client must not break the page
                 c.add_notification(title, body, auto_close_seconds=8.0, color="yellow")
 
+    @property
+    def closing(self) -> bool:
+        return self._closing
+
     def wake(self) -> None:
         with self.lock:
             self._wake.notify_all()
@@ -307,6 +311,7 @@ class Page:
             self._closing = True
             self.playing = False
             self._wake.notify_all()
+        self.panel.stop_typing()
         self.runs.unlisten(self._on_runs)
         self.runs.drop_interest(self)
         if self._player is not threading.current_thread():

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from occluscope.core.assess import MAXIMA, NAMES
+from occluscope.core.assess import NAMES
 from occluscope.core.metrics import METRICS
 
 from . import plot, text
@@ -30,6 +30,35 @@ METRIC_UI: dict[str, tuple[float, float, float, float, str]] = {
     for n in NAMES
 }
 SPEEDS = {"1x (real time)": 1.0, "2x": 2.0, "4x": 4.0, "8x": 8.0}
+TYPING_PAUSE = 0.6  # s without a keystroke before a typed limit applies
+LOG_DECADES = 4  # a log-scale limit slider spans 10^-4 .. its top
+
+
+def scale_range(name: str) -> tuple[float, float]:
+    """The slider range of a limit: log10 of the value for log-scale metrics."""
+    lo, hi = METRICS[name].limit_range
+    if METRICS[name].log_scale:
+        top = math.log10(hi)
+        return (top - LOG_DECADES, top)
+    return (lo, hi)
+
+
+def scale_step(name: str) -> float:
+    return 0.05 if METRICS[name].log_scale else METRICS[name].limit_step
+
+
+def to_scale(name: str, value: float) -> float:
+    lo, hi = scale_range(name)
+    x = math.log10(value) if METRICS[name].log_scale and value > 0 else value
+    if METRICS[name].log_scale and value <= 0:
+        x = lo
+    return float(round(min(max(x, lo), hi), 6))
+
+
+def from_scale(name: str, pos: float) -> float:
+    return 10.0**pos if METRICS[name].log_scale else pos
+
+
 LAYER_LABELS = {
     "road": "Road",
     "visibility": "Visible / occluded area",
@@ -72,16 +101,35 @@ class Panel:
         with tabs.add_tab("Limits"):
             self.h_occlusion = gui.add_checkbox("Occlusion module", True)
             self.h_occlusion.on_update(lambda _: self._on_thresholds())
+            self.h_reset = gui.add_button("Reset to the paper's defaults")
+            self.h_reset.on_click(lambda _: self.reset_limits())
             self.h_enable: dict[str, Any] = {}
             self.h_value: dict[str, Any] = {}
-            for name, (lo, hi, st, init, unit) in METRIC_UI.items():
-                kind = "max" if name in MAXIMA else "min"
-                label = f"{name} {kind}" + (f" [{unit}]" if unit else "")
+            self.h_scale: dict[str, Any] = {}
+            self.committed: dict[str, float] = {}  # per limit: the value last applied
+            self._typing: dict[str, threading.Timer] = {}
+            for name, (_, _, _, init, unit) in METRIC_UI.items():
+                m = METRICS[name]
+                label = f"{name} {m.limit_kind}" + (f" [{unit}]" if unit else "")
                 val = float(page.limits.get(name, init))
+                self.committed[name] = val
                 self.h_enable[name] = gui.add_checkbox(f"Limit {name}", name in page.limits)
-                self.h_value[name] = gui.add_slider(label, lo, hi, st, val)
+                self.h_value[name] = gui.add_text(
+                    label,
+                    f"{val:g}",
+                    hint=f"{m.summary}. Type a number (1e-3 and 0,005 work); it applies "
+                    "once you pause.",
+                )
+                self.h_scale[name] = gui.add_slider(
+                    f"{name} 10^x" if m.log_scale else f"{name} drag",
+                    *scale_range(name),
+                    scale_step(name),
+                    to_scale(name, val),
+                    hint="log10 of the limit" if m.log_scale else "drag to set the limit",
+                )
                 self.h_enable[name].on_update(lambda _: self._on_thresholds())
-                self.h_value[name].on_update(lambda e: self._on_thresholds(e.client))
+                self.h_value[name].on_update(lambda e, n=name: self._on_typed(n, e.client))
+                self.h_scale[name].on_update(lambda e, n=name: self._on_scale(n, e.client))
         with tabs.add_tab("Step"):
             self.h_facts = gui.add_markdown("")
         with tabs.add_tab("Inspect"):
@@ -192,41 +240,107 @@ class Panel:
         with self.page.lock:
             self.page.speed = SPEEDS.get(self.h_speed.value, 1.0)
 
-    def _on_thresholds(self, client=None) -> None:
+    def _on_typed(self, name: str, client=None) -> None:
+        """A keystroke in a limit field: applied once the typing pauses (a value set
+        from Python at once), never on a half-typed value."""
+        if self.quiet():
+            return
+        if client is None:
+            self._on_thresholds(client, typed=name)
+            return
+        with self.page.lock:
+            old = self._typing.pop(name, None)
+            if old is not None:
+                old.cancel()
+            t = threading.Timer(TYPING_PAUSE, self._on_thresholds, (client, name))
+            t.daemon = True
+            self._typing[name] = t
+        t.start()
+
+    def stop_typing(self) -> None:
+        with self.page.lock:
+            timers = list(self._typing.values())
+            self._typing.clear()
+        for t in timers:
+            t.cancel()
+
+    def _on_scale(self, name: str, client=None) -> None:
+        if self.quiet():
+            return
+        pos = text.as_number(self.h_scale[name].value)
+        if not math.isfinite(pos):
+            return
+        lo, hi = METRIC_UI[name][:2]
+        v = float(min(max(from_scale(name, pos), lo), hi))
+        self.set_quietly(self.h_value[name], f"{v:.3g}")
+        self._on_thresholds(client, typed=name)
+
+    def _on_thresholds(self, client=None, typed: str | None = None) -> None:
+        """Apply the limits: the field `typed` is read (clamped to its range, kept when it
+        is not a number); every other limit keeps the value it last applied."""
         if self.quiet():
             return
         page = self.page
-        limits, fixed, why = {}, {}, []
+        fixed, why = {}, []
         with page.lock:
-            for name, (lo, hi, _, init, _) in METRIC_UI.items():
-                v = text.as_number(self.h_value[name].value)
-                # A client can send any number (the slider's range is only enforced in
-                # the page): clamp to the range, keep the last good value for NaN.
-                ok = (
-                    min(max(v, lo), hi) if not math.isnan(v) else float(page.limits.get(name, init))
-                )
-                if ok != v:
-                    fixed[name] = ok
-                    label = f"{name} {'max' if name in MAXIMA else 'min'}"
-                    why.append(text.correction(label, v, lo, hi, f"using {ok:g}"))
-                if self.h_enable[name].value:
-                    limits[name] = ok
-            page.choose_limits(limits, bool(self.h_occlusion.value))
+            if page.closing:
+                return
+            if typed is not None:
+                self._typing.pop(typed, None)
+                lo, hi, _, _, _ = METRIC_UI[typed]
+                raw = self.h_value[typed].value
+                v = text.parse_number(raw)
+                label = f"{typed} {METRICS[typed].limit_kind}"
+                if v is None:
+                    keep = self.committed[typed]
+                    why.append(f"{label}: {str(raw).strip()!r} is not a number, using {keep:g}")
+                else:
+                    ok = min(max(v, lo), hi)
+                    if ok != v:
+                        fixed[typed] = ok
+                        why.append(text.correction(label, v, lo, hi, f"using {ok:g}"))
+                    self.committed[typed] = ok
+            limits = {n: self.committed[n] for n in METRIC_UI if self.h_enable[n].value}
+            occlusion = bool(self.h_occlusion.value)
+            page.choose_limits(limits, occlusion)
             page.notice = "; ".join(why) or None
-        for name, v in fixed.items():  # show every client the value actually used
-            self.set_quietly(self.h_value[name], v)
+        for name, v in fixed.items():  # show the value actually used
+            self.set_quietly(self.h_value[name], f"{v:g}")
+        if typed is not None:
+            self.set_quietly(self.h_scale[typed], to_scale(typed, self.committed[typed]))
+        self._enable_limits(occlusion)
         if why:
             page.notify(client, "; ".join(why))
         page.refresh()
+
+    def _enable_limits(self, occlusion: bool) -> None:
+        """Limit controls are greyed out while the occlusion module is off."""
+        for name in METRIC_UI:
+            for h in (self.h_enable[name], self.h_value[name], self.h_scale[name]):
+                if h.disabled == occlusion:
+                    h.disabled = not occlusion
 
     def set_limits(self, limits: dict[str, float], occlusion: bool | None = None) -> None:
         """Programmatic threshold change (as if typed into the page)."""
         for name in METRIC_UI:
             if name in limits:
-                self.h_value[name].value = float(limits[name])
+                self.h_value[name].value = f"{float(limits[name]):g}"
             self.h_enable[name].value = name in limits
         if occlusion is not None:
             self.h_occlusion.value = bool(occlusion)
+        self._on_thresholds()
+
+    def reset_limits(self) -> None:
+        """The paper's starting point: risk <= 0.01, the occlusion module on."""
+        from .serving import INITIAL_LIMITS
+
+        for name, (_, _, _, init, _) in METRIC_UI.items():
+            v = float(INITIAL_LIMITS.get(name, init))
+            self.committed[name] = v
+            self.set_quietly(self.h_value[name], f"{v:g}")
+            self.set_quietly(self.h_scale[name], to_scale(name, v))
+            self.set_quietly(self.h_enable[name], name in INITIAL_LIMITS)
+        self.set_quietly(self.h_occlusion, True)
         self._on_thresholds()
 
     def _on_layer(self, name: str) -> None:

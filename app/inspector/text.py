@@ -75,6 +75,24 @@ def as_number(raw: Any) -> float:
         return math.nan
 
 
+def parse_number(raw: Any) -> float | None:
+    """A typed number: "1e-3", "0,005" (a decimal comma), " 2 "; None when the text is
+    not (yet) a number ("1e-", "", "0,0,1") or is NaN."""
+    if isinstance(raw, bool):
+        return None
+    if isinstance(raw, int | float):
+        v = float(raw)
+    else:
+        t = str(raw).strip().replace(" ", "")
+        if t.count(",") == 1 and "." not in t:
+            t = t.replace(",", ".")
+        try:
+            v = float(t)
+        except ValueError:
+            return None
+    return None if math.isnan(v) else v
+
+
 def correction(label: str, value: float, lo: float, hi: float, then: str) -> str:
     """One line on a typed value that had to be corrected (NaN: not a number)."""
     what = "not a number" if math.isnan(value) else f"{value:g} is outside {lo:g}..{hi:g}"

@@ -101,9 +101,10 @@ def type_into(tab, label: str, value: str, confirm: str = "Enter") -> None:
             const l = [...document.querySelectorAll('label')]
                 .find(e => e.textContent.trim() === label);
             const el = document.getElementById(l.htmlFor);
-            const row = el.closest('div').parentElement;
-            return el.tagName === 'INPUT' && el.type === 'text'
-                ? el : (row.querySelector('input[type=text]') || el);
+            if (el && el.tagName === 'INPUT') return el;
+            let row = l.parentElement;
+            while (row && !row.querySelector('input')) row = row.parentElement;
+            return row.querySelector('input[type=text]') || row.querySelector('input');
         }""",
         label,
     )

@@ -24,6 +24,8 @@ from browserkit import (
 )
 from inspectkit import critical_step
 
+from occluscope.app.inspector.text import parse_number
+
 pytestmark = needs_chromium
 VISIBLE_RGB = np.array([0x81, 0xAF, 0x82])
 INSPECTOR = {"scenario": "right-turn-pedestrian", "max_time": 6.0, "limits": {"harm": 1.0}}
@@ -74,7 +76,7 @@ def test_page_scene_threshold_and_timestep(insp):
         # A value out of range typed into the page is corrected, and the page says so.
         type_into(tab, "cp max", "-5")
         tab.get_by_text(re.compile(r"cp max: -5 is outside 0\.\.1")).first.wait_for(timeout=15_000)
-        assert pg.panel.h_value["cp"].value == pytest.approx(0.0)
+        assert parse_number(pg.panel.h_value["cp"].value) == 0.0 and pg.panel.committed["cp"] == 0.0
 
         # With "Camera follows ego" the browser's camera is centred on the ego.
         tab.get_by_role("tab", name="Layers").click()
@@ -117,3 +119,30 @@ def test_two_pages_step_and_set_limits_on_their_own(insp):
         assert until(lambda: a.wanted_key() == b.wanted_key()) and insp.wait_idle(120)
         assert insp.stats["runs_started"] - started == 1
         assert a.shown[a.scenario] == b.shown[b.scenario] == a.wanted_key()
+
+
+def test_typed_limits_are_read_as_typed_and_apply_once(insp):
+    """`1e-3` typed key by key, `1e9` pasted and `0,005` with a decimal comma mean what
+    they say; a half-typed value never applies, and one typed value starts one run."""
+    with chromium() as browser:
+        tab, pg = open_tab(browser, insp)
+        assert pg.wait_idle(120)
+        started = insp.stats["runs_started"]
+        tab.get_by_label("Limit risk").check()
+        assert until(lambda: "risk" in pg.limits)
+        type_into(tab, "risk max", "", confirm="")
+        tab.keyboard.type("1e-3", delay=120)  # "1", "1e", "1e-", "1e-3"
+        assert until(lambda: pg.limits.get("risk") == pytest.approx(1e-3))
+        time.sleep(1.0)
+        assert pg.limits["risk"] == pytest.approx(1e-3) and pg.notice is None
+        assert insp.stats["runs_started"] - started <= 2  # this setting (and no other)
+        type_into(tab, "cp max", "1e9", confirm="")  # pasted: one input event
+        tab.get_by_label("Limit cp").check()
+        tab.get_by_text(re.compile(r"cp max: 1e\+09 is outside 0\.\.1, using 1")).first.wait_for(
+            timeout=15_000
+        )
+        assert until(lambda: pg.limits.get("cp") == 1.0)
+        tab.get_by_label("Limit harm").check()
+        type_into(tab, "harm max", "0,005", confirm="")
+        assert until(lambda: pg.limits.get("harm") == pytest.approx(0.005))
+        assert pg.panel.h_scale["harm"].value == pytest.approx(np.log10(0.005), abs=1e-3)

@@ -25,8 +25,10 @@ from inspectkit import Client, headless, replay_ready, serving, valid_count
 
 from occluscope.app.inspector import Inspector
 from occluscope.app.inspector.serving import INITIAL_LIMITS
+from occluscope.app.inspector.text import parse_number
 from occluscope.core.assess import Thresholds, rejudge, usable
 from occluscope.core.commonroad import write_world
+from occluscope.core.metrics import METRICS
 from occluscope.scenarios.generate import BOX, LANE, build
 
 MAX_TIME = 1.0
@@ -64,7 +66,7 @@ def assert_converged(insp: Inspector, page, scenario: str, limits: dict, occlusi
     for name, h in page.panel.h_enable.items():
         assert h.value == (name in limits)
         if name in limits:
-            assert page.panel.h_value[name].value == pytest.approx(limits[name])
+            assert parse_number(page.panel.h_value[name].value) == pytest.approx(limits[name])
 
 
 @pytest.fixture
@@ -110,7 +112,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
         for _ in range(n_clients):  # one at a time: each client learns which page is its
             clients.append(await Client.connect(insp.port, insp))
         for k, c in enumerate(clients):
-            assert c.value("cp max") == pytest.approx(0.3)
+            assert parse_number(c.value("cp max")) == pytest.approx(0.3)
             c.page.panel.h_pick.on_update(lambda _, k=k: fences.__setitem__(k, 1))
         assert len({id(c.page) for c in clients}) == n_clients
 
@@ -120,7 +122,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
                 if i % 10 == 0:
                     await c.set("Limit cp", bool(i % 20 == 0))
                 else:
-                    await c.set("cp max", round(rng.uniform(0.0, 1.0), 2))
+                    await c.set("cp max", f"{rng.uniform(0.0, 1.0):.2f}")  # as typed
                 if i % 25 == 0:
                     await c.pump(seconds=0.01)  # keep reading while writing
 
@@ -136,10 +138,12 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
         assert fenced, fences
         for k, c in enumerate(clients):
             await c.set("Limit cp", True)
-            await c.set("cp max", finals[k])
+            await c.set("cp max", str(finals[k]))
         told = await asyncio.gather(
             *(
-                c.pump(lambda c, k=k: c.value("cp max") == finals[k] and c.value("Limit cp"), 15)
+                c.pump(
+                    lambda c, k=k: c.value("cp max") == str(finals[k]) and c.value("Limit cp"), 15
+                )
                 for k, c in enumerate(clients)
             )
         )
@@ -158,7 +162,7 @@ def test_websocket_clients_and_rapid_threshold_updates(insp):
     finally:
         threading.excepthook = hook
     for k, c in enumerate(clients):
-        assert c.value("cp max") == finals[k] and c.value("Limit cp") is True
+        assert c.value("cp max") == str(finals[k]) and c.value("Limit cp") is True
     assert not errors, errors
     assert not insp.failed and insp.last_error is None
     print(
@@ -189,7 +193,7 @@ def test_hundreds_of_updates_from_threads_converge(insp, page):
                 r = rng.random()
                 n = rng.choice(names)
                 if r < 0.6:
-                    lo, hi = page.panel.h_value[n].min, page.panel.h_value[n].max
+                    lo, hi = METRICS[n].limit_range
                     page.panel.h_value[n].value = round(rng.uniform(lo, hi), 2)
                 elif r < 0.8:
                     page.panel.h_enable[n].value = not page.panel.h_enable[n].value
@@ -242,7 +246,7 @@ def test_long_session_memory_stays_flat(scenario_dir, tmp_path):
             for _ in range(n):
                 page.panel.h_scenario.value = rng.choice(scenarios)
                 name = rng.choice(["cp", "harm", "risk", "ttc", "dce"])
-                lo, hi = page.panel.h_value[name].min, page.panel.h_value[name].max
+                lo, hi = METRICS[name].limit_range
                 page.panel.set_limits({name: round(rng.uniform(lo, hi), 2)})
                 if rng.random() < 0.7:
                     assert insp.wait_idle(60), page.panel.h_status.content

@@ -142,7 +142,7 @@ def test_out_of_range_inputs_are_corrected_with_a_message(insp, page):
     assert insp.wait_idle(120)
     page.panel.h_value["btn"].value = -5.0
     page.refresh(wait=True)
-    assert page.panel.h_value["btn"].value == 0.0
+    assert page.panel.h_value["btn"].value == "0" and page.panel.committed["btn"] == 0.0
     assert "Input corrected:** btn max: -5 is outside 0..3, using 0" in page.panel.h_status.content
     page.panel.h_value["btn"].value = 0.5  # a good value clears the message
     page.refresh(wait=True)
@@ -287,3 +287,26 @@ def test_close_is_prompt_during_a_run():
     insp.close()
     assert time.perf_counter() - t0 < 10
     assert not insp.runs.worker.is_alive()
+
+
+def test_limit_controls_log_sliders_disabled_when_off_and_reset(insp, page):
+    ui = page.panel
+    # harm, risk and cp slide on a log scale: one decade per unit of the slider
+    assert ui.h_scale["risk"].min == -4 and ui.h_scale["risk"].max == 0
+    ui.h_enable["risk"].value = True
+    ui.h_scale["risk"].value = -2.5
+    assert page.limits["risk"] == pytest.approx(10**-2.5, rel=1e-3)
+    assert ui.h_value["risk"].value == f"{10**-2.5:.3g}"
+    ui.h_scale["ttc"].value = 2.0  # times slide linearly
+    assert ui.committed["ttc"] == 2.0
+    # with the occlusion module off the limit controls are greyed out
+    ui.h_occlusion.value = False
+    assert all(ui.h_value[n].disabled and ui.h_enable[n].disabled for n in ui.h_value)
+    ui.h_occlusion.value = True
+    assert not any(ui.h_value[n].disabled for n in ui.h_value)
+    ui.set_limits({"cp": 0.2, "dce": 2.0})
+    ui.reset_limits()  # what the "Reset to the paper's defaults" button calls
+    assert page.limits == {"risk": 0.01} and page.occlusion
+    assert ui.h_value["risk"].value == "0.01" and ui.h_enable["risk"].value
+    assert not ui.h_enable["cp"].value and ui.h_scale["risk"].value == -2.0
+    assert insp.wait_idle(120)
