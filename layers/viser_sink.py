@@ -149,6 +149,10 @@ class ViserSink:
             self.remove(name)
         self._groups.clear()
 
+    def groups(self) -> list[str]:
+        """The groups drawn so far."""
+        return list(self._groups)
+
     @property
     def names(self) -> set[str]:
         return set(self._handles)

@@ -18,7 +18,7 @@ from typing import Any
 
 from .catalog import Catalog
 from .panel import Panel
-from .runs import RunKey, Runs, baseline_key, key_slug, run_key
+from .runs import RunKey, Runs, baseline_key, failure_text, key_slug, run_key
 from .scene import Scene
 from .snapshot import Setting, View, n_frames, take_view
 
@@ -248,7 +248,7 @@ class Page:
                     except Exception as e:  # noqa: BLE001
                         traceback.print_exc()
                         with self.lock:
-                            self.error = f"drawing failed: {type(e).__name__}: {e}"
+                            self.error = f"drawing failed: {failure_text(e)}"
             finally:
                 self._render_lock.release()
             with self.lock:

@@ -52,6 +52,19 @@ def key_slug(key: RunKey) -> str:
     return "_".join(f"{k}{v:g}" for k, v in key[1]) or ("baseline" if not key[2] else "nolimits")
 
 
+def failure_text(e: BaseException) -> str:
+    """One line for the page: the message of an error we expect (a bad scenario, a route
+    that cannot be planned), or that the simulation hit an internal error, with its first
+    line; never the exception's class or a traceback (those go to the server log)."""
+    from occluscope.core.assess import ThresholdError
+    from occluscope.core.simulation import SimulationError
+
+    first = (str(e).strip().splitlines() or [""])[0].strip()
+    if isinstance(e, SimulationError | ThresholdError | UserError):
+        return first or "the simulation cannot continue"
+    return "the simulation stopped at an internal error" + (f" ({first})" if first else "")
+
+
 @dataclass
 class Live:
     """A run being produced by the worker; `frames` grows under the cache's lock."""
@@ -286,7 +299,7 @@ class Runs:
             try:
                 self._produce(key)
             except Exception as e:  # noqa: BLE001 - shown in the page; the server lives on
-                msg = f"{type(e).__name__}: {e}"
+                msg = failure_text(e)
                 with self.lock:
                     self.failed[key] = msg
                     while len(self.failed) > MAX_FAILED:

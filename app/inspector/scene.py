@@ -86,8 +86,13 @@ class Scene:
 
     def draw(self, v: View) -> None:
         """The road once per scenario (again when the reference path arrives), then the
-        frame's layers, one batched scene call per drawable."""
+        frame's layers, one batched scene call per drawable. Nothing of another scenario
+        stays: a scenario that failed to load, or has no frame yet, clears what it has
+        not drawn."""
         frame = v.frame
+        if v.scenario_error or v.world is None:
+            self.clear()
+            return
         if v.world is not None:
             sig = (v.scenario, v.reference is not None)
             if self.static_for != sig:
@@ -97,6 +102,11 @@ class Scene:
                 self.frame_cameras()
         if frame is not None and v.setting.follow:
             self.follow(frame.ego.x, frame.ego.y)
+        if frame is None:
+            for group in list(self.sink.groups()):
+                if group != "static":
+                    self.sink.draw([], group=group)
+            return
         if frame is not None:
             for layer, ds in frame_drawables(frame, v.source_cfg).items():
                 if not v.setting.show_hidden:
@@ -110,6 +120,12 @@ class Scene:
         if idx is not None:
             strips = (np.column_stack([frame.candidates.x[idx], frame.candidates.y[idx]]),)
         self.sink.draw([Lines(SELECTED_NODE, strips, PICKED, width=5.0, z=0.9)], group="selected")
+
+    def clear(self) -> None:
+        """An empty scene (the layers' frames stay, with their visibility)."""
+        if self.sink.names:
+            self.sink.clear()
+        self.static_for = None
 
     def set_layer_visible(self, layer: str, visible: bool) -> None:
         self.sink.set_layer_visible(layer, visible)

@@ -310,3 +310,45 @@ def test_limit_controls_log_sliders_disabled_when_off_and_reset(insp, page):
     assert ui.h_value["risk"].value == "0.01" and ui.h_enable["risk"].value
     assert not ui.h_enable["cp"].value and ui.h_scale["risk"].value == -2.0
     assert insp.wait_idle(120)
+
+
+def test_a_scenario_that_fails_to_load_clears_the_scene(tmp_path):
+    """From a drawn scenario to a file whose obstacle trajectory has a gap: the scene is
+    emptied (nothing of the previous scenario stays) and the page says what failed."""
+    import re as _re
+
+    from occluscope.core.commonroad import write_world
+    from occluscope.scenarios.generate import build
+
+    write_world(build("left-turn-cyclist"), tmp_path / "good.xml")
+    xml = (tmp_path / "good.xml").read_text()
+    # drop the third state of the first trajectory: its time steps then have a gap
+    states = [m.start() for m in _re.finditer(r"<state>", xml[xml.index("<trajectory>") :])]
+    base = xml.index("<trajectory>")
+    a, b = base + states[2], base + states[3]
+    (tmp_path / "gap.xml").write_text(xml[:a] + xml[b:])
+    with serving("good", tmp_path, max_time=1.0) as insp, headless(insp) as page:
+        assert "ego/body" in page.scene.sink.names and "road/lanelets" in page.scene.sink.names
+        page.panel.h_scenario.value = "gap"
+        assert insp.wait_idle(60)
+        status = page.panel.h_status.content
+        assert "gap" in status and "Error" in status, status
+        assert "Traceback" not in status and "Error:** ValueError" not in status
+        assert page.scene.sink.names == set(), page.scene.sink.names
+        assert page.panel.h_valid.content == "Valid trajectories: -"
+        page.panel.h_scenario.value = "good"  # and back: drawn again
+        assert insp.wait_idle(60) and "ego/body" in page.scene.sink.names
+
+
+def test_an_internal_error_reaches_the_page_as_one_line(insp, page, monkeypatch):
+    import occluscope.core.simulation as sim
+
+    def broken(*a, **k):
+        raise ValueError("time grids differ: trajectories have dt=0.2 s\nsecond line")
+
+    monkeypatch.setattr(sim, "simulate", broken)
+    page.panel.set_limits({"harm": 0.321})
+    assert insp.wait_idle(30)
+    status = page.panel.h_status.content
+    assert "time grids differ" in status and "internal error" in status
+    assert "ValueError" not in status and "second line" not in status
