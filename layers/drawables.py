@@ -29,8 +29,8 @@ ROAD = hex_color("D9D9D9")
 ROAD_EDGE = hex_color("5A5A5A")
 REFERENCE = hex_color("0065BD")
 EGO = hex_color("0065BD")
-OBSTACLE = hex_color("005293")
-HIDDEN = hex_color("9A9A9A")
+OBSTACLE = hex_color("4D4D4D")  # dark grey: never confused with the ego's blue
+HIDDEN = hex_color("00C2FF")  # bright cyan, drawn on top: the road user the car cannot see
 PHANTOM = hex_color("E37222")
 VALID = hex_color("2E9E3E")
 INVALID_OCCLUSION = hex_color("C0392B")
@@ -39,6 +39,7 @@ COLLIDING = hex_color("7D3C98")
 CHOSEN = hex_color("000000")
 GOAL = hex_color("A2AD00")
 PICKED = hex_color("FFD400")  # the candidate picked in the inspector
+COLLISION = hex_color("FF00FF")  # magenta: the collision disc, used for nothing else
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,9 @@ import numpy as np
 from occluscope.core.events import Event, EventKind
 from occluscope.core.types import EgoParams, EgoState, TrajectoryBatch
 
-from .drawables import EGO, Boxes, Drawable, Lines, Points, hex_color
+from .drawables import COLLISION, EGO, Boxes, Drawable, Lines, Points, hex_color
 
 Z_EGO = 0.2
-COLLISION = hex_color("8C000F")
 HEADING = hex_color("FFFFFF")
 
 

@@ -11,11 +11,14 @@ from occluscope.core.types import AgentType, ObstacleSet
 from .drawables import HIDDEN, OBSTACLE, Boxes, Drawable, Labels
 
 Z_OBSTACLE = 0.15
+Z_HIDDEN = 1.0  # above every other layer: what the car cannot see must not hide either
 MAX_LABELS = 24
 STATIC_HEIGHT = 1.0
 
 
-def _boxes(name: str, obs: ObstacleSet, idx: np.ndarray, color, opacity: float) -> Boxes:
+def _boxes(
+    name: str, obs: ObstacleSet, idx: np.ndarray, color, opacity: float, z: float = Z_OBSTACLE
+) -> Boxes:
     return Boxes(
         name,
         np.column_stack([obs.x[idx], obs.y[idx]]).reshape(-1, 2),
@@ -24,7 +27,7 @@ def _boxes(name: str, obs: ObstacleSet, idx: np.ndarray, color, opacity: float) 
         obs.width[idx],
         color,
         opacity=opacity,
-        z=Z_OBSTACLE,
+        z=z,
         height=0.5,
     )
 
@@ -41,13 +44,20 @@ def obstacle_drawables(obs: ObstacleSet, detected: tuple[int, ...]) -> list[Draw
     det = np.isin(obs.ids, np.asarray(detected, dtype=np.int64))
     di, hi = np.flatnonzero(det), np.flatnonzero(~det)
     li = di[:MAX_LABELS]
+    hl = hi[:MAX_LABELS]
     return [
         _boxes("obstacles/detected", obs, di, OBSTACLE, 0.95),
-        _boxes("obstacles/hidden", obs, hi, HIDDEN, 0.35),
+        _boxes("obstacles/hidden", obs, hi, HIDDEN, 0.85, Z_HIDDEN),
         Labels(
             "obstacles/labels",
             np.column_stack([obs.x[li], obs.y[li]]).reshape(-1, 2),
             tuple(obstacle_label(obs.kind[i], obs.ids[i]) for i in li),
             z=Z_OBSTACLE + 0.6,
+        ),
+        Labels(
+            "obstacles/hidden_labels",
+            np.column_stack([obs.x[hl], obs.y[hl]]).reshape(-1, 2),
+            tuple(f"hidden {obstacle_label(obs.kind[i], obs.ids[i])}" for i in hl),
+            z=Z_HIDDEN + 0.6,
         ),
     ]

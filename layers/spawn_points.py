@@ -9,13 +9,13 @@ import numpy as np
 from occluscope.core.spawn import SpawnKind, SpawnPoints
 from occluscope.core.types import AgentType
 
-from .drawables import PHANTOM, Drawable, Labels, Points, hex_color
+from .drawables import Drawable, Labels, Points, hex_color
 
 Z_SPAWN = 0.3
 KIND_COLORS = {
     SpawnKind.STATIC: hex_color("8C000F"),  # behind static obstacles
     SpawnKind.TURN: hex_color("F1B514"),  # behind the road's geometry
-    SpawnKind.DYNAMIC: PHANTOM,  # behind moving obstacles
+    SpawnKind.DYNAMIC: hex_color("8B4513"),  # behind moving obstacles (brown)
 }
 MAX_LABELS = 24
 LABEL_OFFSET = np.array([0.0, 1.5])  # m

@@ -14,7 +14,7 @@ from occluscope.layers.viser_sink import ViserSink, frame_camera
 
 from .snapshot import View
 
-HIDDEN_NODE = "obstacles/hidden"
+HIDDEN_NODES = ("obstacles/hidden", "obstacles/hidden_labels")  # "hidden ground truth"
 SELECTED_NODE = "trajectories/selected"
 
 
@@ -110,7 +110,7 @@ class Scene:
         if frame is not None:
             for layer, ds in frame_drawables(frame, v.source_cfg).items():
                 if not v.setting.show_hidden:
-                    ds = [d for d in ds if d.name != HIDDEN_NODE]
+                    ds = [d for d in ds if d.name not in HIDDEN_NODES]
                 self.sink.draw(ds, group=layer)
             self._draw_selected(v)
 

@@ -102,3 +102,36 @@ def test_importing_the_inspector_leaves_warning_filters_alone():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+
+
+def test_colour_key_names_every_mark_once_in_its_own_colour():
+    from occluscope.app.inspector.text import legend_items
+    from occluscope.core.spawn import SpawnKind
+    from occluscope.layers import drawables as d
+    from occluscope.layers.spawn_points import KIND_COLORS
+
+    items = legend_items()
+    colours = [tuple(round(c, 4) for c in col) for col, _ in items]
+    assert len(set(colours)) == len(colours), "two marks of the key share a colour"
+    texts = " | ".join(t for _, t in items)
+    assert "collision" in texts and "moving obstacle" in texts
+    keyed = set(colours)
+    for col in (d.COLLISION, d.HIDDEN, d.EGO, d.OBSTACLE, *KIND_COLORS.values()):
+        assert tuple(round(c, 4) for c in col) in keyed
+    assert KIND_COLORS[SpawnKind.DYNAMIC] != d.PHANTOM
+    # ego and detected obstacles are told apart by more than a shade of blue
+    assert np.abs(np.subtract(d.EGO, d.OBSTACLE)).sum() > 0.5
+
+
+def test_hidden_ground_truth_is_drawn_on_top_and_labelled():
+    from occluscope.core.simulation import SimConfig, simulate
+    from occluscope.layers import all_frame_drawables
+
+    run = simulate(build("left-turn-cyclist"), SimConfig(max_time=1.0))
+    f = next(f for f in run.frames if f.hidden)
+    ds = {x.name: x for x in all_frame_drawables(f, run.config)}
+    hidden = ds["obstacles/hidden"]
+    others = [x.z for n, x in ds.items() if not n.startswith("obstacles/hidden")]
+    assert hidden.z > max(others)
+    labels = ds["obstacles/hidden_labels"]
+    assert len(labels.texts) == len(f.hidden) and all(t.startswith("hidden ") for t in labels.texts)
