@@ -7,8 +7,10 @@
     sink.set_layer_visible("phantoms", False)
 
 Every layer is a frame node "/<layer>"; drawables live below it under their own names, so
-hiding a layer hides all of its parts. Drawing the same name again replaces its node; the
-names of a group that are missing from the next `draw` of that group are removed.
+hiding a layer hides all of its parts. Drawing the same name again updates its nodes in
+place (a node removed and added again is missing from the page for a moment, which showed
+frames half drawn); only a drawable of another kind replaces them. The names of a group
+that are missing from the next `draw` of that group are removed.
 """
 
 from __future__ import annotations
@@ -114,6 +116,7 @@ class ViserSink:
         self._layers: dict[str, Any] = {}
         self._layer_visible: dict[str, bool] = {}
         self._handles: dict[str, list[Any]] = {}  # drawable name -> its scene nodes
+        self._kinds: dict[str, tuple] = {}  # drawable name -> what its nodes can show
         self._groups: dict[str, set[str]] = {}
         for layer in layers:
             self._layer(layer)
@@ -124,8 +127,10 @@ class ViserSink:
         names: set[str] = set()
         for d in drawables:
             self._layer(d.name.split("/", 1)[0])
-            self._remove_nodes(d.name)
-            self._handles[d.name] = self._add(d)
+            if not self._update(d):
+                self._remove_nodes(d.name)
+                self._handles[d.name] = self._add(d)
+                self._kinds[d.name] = _kind(d)
             names.add(d.name)
         for gone in self._groups.get(group, set()) - names:
             self.remove(gone)
@@ -141,6 +146,7 @@ class ViserSink:
     def remove(self, name: str) -> None:
         self._remove_nodes(name)
         self._handles.pop(name, None)
+        self._kinds.pop(name, None)
         for g in self._groups.values():
             g.discard(name)
 
@@ -177,6 +183,71 @@ class ViserSink:
                 h.remove()
             except Exception:  # already gone with its parent
                 pass
+
+    def _update(self, d: Drawable) -> bool:
+        """Update the nodes of an already drawn drawable of the same kind in place; False
+        when they have to be made anew."""
+        hs = self._handles.get(d.name)
+        if not hs or self._kinds.get(d.name) != _kind(d):
+            return False
+        if isinstance(d, Lines):
+            self._set_lines(hs[0], d.strips, d.colors, d.width, d.z)
+        elif isinstance(d, Points):
+            xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
+            if xy.shape[0]:
+                h = hs[0]
+                h.points = to_3d(xy, d.z).astype(np.float32)
+                h.colors = self._colors(d.colors, xy.shape[0], linear=False)
+                h.point_size = float(d.size)
+            hs[0].visible = xy.shape[0] > 0
+        elif isinstance(d, Boxes | Ellipses):
+            n, pose = self._pose(d)
+            h = hs[0]
+            if n:
+                pos, wxyz, scl = pose()
+                h.batched_positions = pos.astype(np.float32)
+                h.batched_wxyzs = wxyz.astype(np.float32)
+                h.batched_scales = scl.astype(np.float32)
+                h.batched_colors = self._colors(d.colors, n)
+            h.visible = n > 0
+        elif isinstance(d, Polygons):
+            v, f = triangulate(d.geometry)
+            h = hs[0]
+            if f.shape[0]:
+                h.vertices = to_3d(v, d.z).astype(np.float32)
+                h.faces = f.astype(np.uint32)
+            h.visible = f.shape[0] > 0
+            if d.outline is not None:
+                strips = outline_strips(d.geometry)
+                self._set_lines(hs[1], strips, d.outline, OUTLINE_WIDTH, d.z + 0.001)
+        elif isinstance(d, Labels):
+            self._set_labels(f"/{d.name}", hs, d)
+        return True
+
+    def _set_labels(self, path: str, hs: list[Any], d: Labels) -> None:
+        """Labels updated in place, added or removed at the end as their count changes."""
+        xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
+        n = min(xy.shape[0], len(d.texts), self.max_labels)
+        for i in range(n):
+            pos = (float(xy[i, 0]), float(xy[i, 1]), float(d.z))
+            if i + 1 < len(hs):
+                hs[i + 1].text = str(d.texts[i])
+                hs[i + 1].position = pos
+            else:
+                hs.append(self._label(f"{path}/{i}", str(d.texts[i]), pos))
+        for h in hs[n + 1 :]:
+            try:
+                h.remove()
+            except Exception:  # already gone with its parent
+                pass
+        del hs[n + 1 :]
+
+    def _set_lines(self, h: Any, strips, colors, width: float, z: float) -> None:
+        seg, col = segments(strips, colors, z)
+        if seg.shape[0]:
+            h.points = seg
+            h.colors = col
+        h.visible = seg.shape[0] > 0
 
     def _add(self, d: Drawable) -> list[Any]:
         path = f"/{d.name}"
@@ -283,32 +354,39 @@ class ViserSink:
             visible=not empty,
         )
 
-    def _boxes(self, path: str, d: Boxes) -> Any:
+    @staticmethod
+    def _pose(d: Boxes | Ellipses):
+        """(n, pose) of a batched drawable; pose() -> (positions, wxyz, scales)."""
         xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
         n = xy.shape[0]
+        if isinstance(d, Boxes):
 
-        def pose():
-            scl = np.column_stack(
-                [
-                    np.asarray(d.length, float).reshape(-1),
-                    np.asarray(d.width, float).reshape(-1),
-                    np.full(n, d.height),
-                ]
-            )
-            return to_3d(xy, d.z + d.height / 2), yaw_wxyz(d.heading), scl
+            def pose():
+                scl = np.column_stack(
+                    [
+                        np.asarray(d.length, float).reshape(-1),
+                        np.asarray(d.width, float).reshape(-1),
+                        np.full(n, d.height),
+                    ]
+                )
+                return to_3d(xy, d.z + d.height / 2), yaw_wxyz(d.heading), scl
 
-        opacity = None if d.opacity >= 1 else float(d.opacity)
-        return self._instances(path, unit_box(), n, pose, d.colors, opacity)
+            return n, pose
 
-    def _ellipses(self, path: str, d: Ellipses) -> Any:
-        xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
-        n = xy.shape[0]
-
-        def pose():
+        def disc_pose():
             half = np.asarray(d.half_axes, float).reshape(-1, 2)
             scl = np.column_stack([np.maximum(half, 1e-3), np.ones(n)])
             return to_3d(xy, d.z), yaw_wxyz(d.angle), scl
 
+        return n, disc_pose
+
+    def _boxes(self, path: str, d: Boxes) -> Any:
+        n, pose = self._pose(d)
+        opacity = None if d.opacity >= 1 else float(d.opacity)
+        return self._instances(path, unit_box(), n, pose, d.colors, opacity)
+
+    def _ellipses(self, path: str, d: Ellipses) -> Any:
+        n, pose = self._pose(d)
         return self._instances(path, unit_disc(), n, pose, d.colors, float(d.opacity))
 
     def _labels(self, path: str, d: Labels) -> list[Any]:
@@ -317,14 +395,24 @@ class ViserSink:
         group = self.scene.add_frame(path, show_axes=False)
         out = [group]
         for i in range(n):
-            out.append(
-                self.scene.add_label(
-                    f"{path}/{i}",
-                    str(d.texts[i]),
-                    position=(float(xy[i, 0]), float(xy[i, 1]), float(d.z)),
-                )
-            )
+            pos = (float(xy[i, 0]), float(xy[i, 1]), float(d.z))
+            out.append(self._label(f"{path}/{i}", str(d.texts[i]), pos))
         return out
+
+    def _label(self, path: str, text: str, pos: tuple[float, float, float]) -> Any:
+        return self.scene.add_label(path, text, position=pos)
+
+
+def _kind(d: Drawable) -> tuple:
+    """What a drawable's nodes were made for: its type and what cannot be updated in
+    place (a colour or opacity fixed at creation, the outline's presence)."""
+    if isinstance(d, Polygons):
+        return (Polygons, tuple(d.color), d.opacity, d.outline is not None, d.outline)
+    if isinstance(d, Boxes | Ellipses):
+        return (type(d), d.opacity, getattr(d, "height", None))
+    if isinstance(d, Lines):
+        return (Lines, d.width)
+    return (type(d),)
 
 
 # Exposed for the rerun sink and tests: outlines of ellipses as polylines.

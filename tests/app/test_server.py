@@ -352,3 +352,34 @@ def test_an_internal_error_reaches_the_page_as_one_line(insp, page, monkeypatch)
     status = page.panel.h_status.content
     assert "time grids differ" in status and "internal error" in status
     assert "ValueError" not in status and "second line" not in status
+
+
+def test_a_frame_is_drawn_whole_in_place(insp, page):
+    """Stepping and playing update the scene's nodes in place: no node is removed and
+    made again (a page showed such frames half drawn: the candidate fan without the ego
+    box or the obstacles, whose nodes were being made anew)."""
+    import asyncio
+
+    from inspectkit import Client
+
+    async def watch() -> dict[str, int]:
+        c = await Client.connect(insp.port, insp)
+        p = c.page
+        assert p.wait_idle(60)
+        p.panel.h_step.value = 1
+        p.refresh(wait=True)
+        await c.pump(seconds=1.0)
+        before = dict(c.types)
+        for k in range(2, 8):
+            p.panel.h_step.value = k
+            p.refresh(wait=True)
+            await c.pump(seconds=0.2)
+        await c.pump(seconds=1.0)
+        await c.close()
+        return {t: c.types.get(t, 0) - before.get(t, 0) for t in c.types}
+
+    new = asyncio.run(watch())
+    made = {t: n for t, n in new.items() if t.endswith("Message") and n and "Update" not in t}
+    assert new.get("RemoveSceneNodeMessage", 0) == 0, new
+    for t in ("BatchedMeshesMessage", "LineSegmentsMessage", "PointCloudMessage", "MeshMessage"):
+        assert made.get(t, 0) == 0, made
