@@ -76,7 +76,7 @@ class Panel:
     def __init__(self, page: Page, gui: Any, scenarios: list[str], layers: tuple[str, ...]):
         self.page = page
         self._quiet = threading.local()
-        self._plot_sig: tuple | None = None
+        self._chart_sig: dict[int, tuple] = {}
         gui.configure_theme(
             control_width="large", dark_mode=False, show_logo=False, show_share_button=False
         )
@@ -89,6 +89,9 @@ class Panel:
         self.h_scenario.on_update(lambda _: self._on_scenario())
         self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
         self.h_step.on_update(lambda e: self._on_step(e.client))
+        self.h_events = gui.add_html(text.event_strip_html((), 1, 0))
+        self.h_jump = gui.add_button_group("Events", ("◀ previous", "next ▶"))
+        self.h_jump.on_click(lambda e: self.jump(-1 if "previous" in e.target.value else 1))
         self.h_play = gui.add_button("Play")
         self.h_play.on_click(lambda _: self.toggle_play())
         self.h_stepper = gui.add_button_group("Step", ("◀ back", "forward ▶"))
@@ -147,11 +150,30 @@ class Panel:
                 title="velocity over arc length",
                 scales={"x": {"time": False}, "y": {"auto": True}},
                 axes=({"label": "s [m]"}, {"label": "v [m/s]"}),
+                legend=plot.CHART_LEGEND,
+                cursor=plot.CHART_CURSOR,
                 aspect=1.3,
             )
             self.h_plot_note = gui.add_markdown(
-                "solid: current · dashed: previous setting · dotted: baseline (no occlusion "
-                "limits) · dots: hidden road user detected (green), collision (red), now"
+                "solid: current · dashed: previous setting · dotted: baseline (occlusion "
+                "module off) · dots: hidden road user detected (green), collision "
+                "(magenta), ringed in the colour of their run; black: now"
+            )
+            self.h_metric = gui.add_dropdown("Metric", NAMES, initial_value="risk")
+            self.h_metric.on_update(lambda _: page.refresh())
+            self.h_metric_plot = gui.add_uplot(
+                (x,) + (nan,) * len(plot.METRIC_SERIES),
+                ({"label": "step"},) + plot.METRIC_SERIES,
+                title="chosen trajectory's metric per step",
+                scales={"x": {"time": False}, "y": {"auto": True}},
+                axes=({"label": "step"}, {"label": "value"}),
+                legend=plot.CHART_LEGEND,
+                cursor=plot.CHART_CURSOR,
+                aspect=1.3,
+            )
+            self.h_metric_note = gui.add_markdown(
+                "red dashes: the limit (when enabled); gaps: no conflict (∞) or not "
+                "evaluated; the baseline has no metrics (occlusion module off)"
             )
             self.h_summary = gui.add_markdown("")
             self.h_save = gui.add_button("Save recording")
@@ -222,6 +244,21 @@ class Panel:
         with page.lock:
             n = page.n_frames()
             page.step = int(np.clip(page.step + d, 0, max(n - 1, 0)))
+            page.playing = False
+        page.refresh()
+
+    def jump(self, d: int) -> None:
+        """To the previous (d < 0) or next event of the current run."""
+        page = self.page
+        steps = sorted({k for k, _, _ in plot.run_events(page.view())})
+        with page.lock:
+            here = page.step
+            later = [k for k in steps if k > here]
+            earlier = [k for k in steps if k < here]
+            if d > 0 and later:
+                page.step = later[0]
+            elif d < 0 and earlier:
+                page.step = earlier[-1]
             page.playing = False
         page.refresh()
 
@@ -412,9 +449,15 @@ class Panel:
         self.h_inspect.content = text.inspect_text(v)
         self.h_summary.content = text.summary(v)
         self.h_saved.content = f"Saved: `{v.setting.saved}`" if v.setting.saved else ""
-        chart = plot.velocity_chart(v)
+        self._chart(self.h_plot, plot.velocity_chart(v))
+        self._chart(self.h_metric_plot, plot.metric_chart(v, self.h_metric.value))
+        strip = text.event_strip_html(plot.run_events(v), n, shown_step)
+        if self.h_events.content != strip:
+            self.h_events.content = strip
+
+    def _chart(self, h: Any, chart: plot.Chart) -> None:
         sig = chart.signature
-        if sig != self._plot_sig:
-            self._plot_sig = sig
-            self.h_plot.scales = chart.scales
-            self.h_plot.data = chart.data
+        if self._chart_sig.get(id(h)) != sig:
+            self._chart_sig[id(h)] = sig
+            h.scales = chart.scales
+            h.data = chart.data

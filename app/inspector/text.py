@@ -3,6 +3,7 @@ line, the Step, Inspect and Run tabs' text and the colour key. No viser, no stat
 
 from __future__ import annotations
 
+import html
 import math
 import time
 from typing import Any
@@ -56,6 +57,38 @@ def legend_html() -> str:
         for c, text in legend_items()
     )
     return f'<div style="padding:2px 0 6px 0"><b style="font-size:12px">Colours</b>{rows}</div>'
+
+
+def event_strip_html(events, n_frames: int, step: int) -> str:
+    """The timeline of the current run as a strip under the timestep slider: a tick per
+    event at its step (coloured by kind, the text on hover) and the current step."""
+    from .plot import EVENT_COLORS
+
+    span = max(n_frames - 1, 1)
+
+    def left(k: int) -> str:
+        return f"{100 * min(max(k, 0), span) / span:.2f}%"
+
+    ticks = "".join(
+        f'<span title="step {k}: {html.escape(t)}" style="position:absolute;left:{left(k)};'
+        f"top:0;width:4px;height:14px;margin-left:-2px;background:{EVENT_COLORS[kind]};"
+        f'border-radius:1px"></span>'
+        for k, kind, t in events
+    )
+    now = (
+        f'<span style="position:absolute;left:{left(step)};top:-2px;width:2px;height:18px;'
+        'margin-left:-1px;background:#000"></span>'
+    )
+    key = " ".join(
+        f'<span style="color:{c}">&#9632;</span>&nbsp;{str(k).replace("_", " ")}'
+        for k, c in EVENT_COLORS.items()
+    )
+    return (
+        '<div style="padding:2px 0 0 0">'
+        '<div style="position:relative;height:14px;background:#eee;border-radius:2px">'
+        f"{ticks}{now}</div>"
+        f'<div style="font-size:11px;color:#555;line-height:16px">events: {key}</div></div>'
+    )
 
 
 def blind_spots(spawn, limit: int = 6) -> str:
