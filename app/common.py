@@ -84,11 +84,15 @@ def check_writable(path: Path, what: str = "output") -> Path:
     return path
 
 
+FILE_MODE = 0o644  # outputs are shared: readable by others, writable by their owner
+
+
 @contextmanager
 def atomic_target(path: Path, what: str = "output") -> Iterator[Path]:
     """A temporary path in the target's folder; renamed onto `path` when the block ends
-    normally, removed when it raises, so the target never holds a partial file. OS
-    errors (disk full, folder gone) become one-line UserErrors."""
+    normally, removed when it raises, so the target never holds a partial file. The file
+    is readable by others (mkstemp makes it private). OS errors (disk full, folder gone)
+    become one-line UserErrors."""
     path = Path(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
@@ -97,6 +101,7 @@ def atomic_target(path: Path, what: str = "output") -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException as e:
         try:

@@ -262,14 +262,16 @@ class Page:
             self.panel.show(v)
 
     # ----------------------------------------------------------------- recording
-    def save_recording(self) -> Path | None:
+    def save_recording(self, which: str = "current", client: Any = None) -> Path | None:
+        """Write the shown run ("current") or the scenario's baseline as a .rrd into the
+        output folder and send it to `client` (this page's browser) as a download."""
         with self.lock:
-            key = self.shown.get(self.scenario)
+            key = self.shown.get(self.scenario) if which == "current" else self.baseline_key()
         run = self.runs.get(key)
         if run is None:
             with self.lock:
                 self.saved = None
-                self.error = "no finished run to save yet"
+                self.error = f"no finished {which} run to save yet"
             self.refresh()
             return None
         stem = Path(key[0]).stem
@@ -280,11 +282,15 @@ class Page:
 
             check_writable(path, "recording")
             write_recording(run, path)
+            data = path.read_bytes()
         except Exception as e:  # noqa: BLE001 - shown in the page
             with self.lock:
-                self.error = f"saving the recording failed: {e}"
+                self.error = f"saving the recording failed: {failure_text(e)}"
             self.refresh()
             return None
+        for c in [client] if client is not None else list(self.clients()):
+            with contextlib.suppress(Exception):  # a gone client must not break the page
+                c.send_file_download(path.name, data, save_immediately=True)
         with self.lock:
             self.saved = str(path.resolve())
             self.error = None

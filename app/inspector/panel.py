@@ -176,8 +176,15 @@ class Panel:
                 "evaluated; the baseline has no metrics (occlusion module off)"
             )
             self.h_summary = gui.add_markdown("")
+            self.h_record = gui.add_dropdown(
+                "Recording of", ("current run", "baseline"), initial_value="current run"
+            )
             self.h_save = gui.add_button("Save recording")
-            self.h_save.on_click(lambda _: page.save_recording())
+            self.h_save.on_click(
+                lambda e: page.save_recording(
+                    "baseline" if self.h_record.value == "baseline" else "current", e.client
+                )
+            )
             self.h_saved = gui.add_markdown("")
         with tabs.add_tab("Layers"):
             self.h_legend = gui.add_html(text.legend_html())
@@ -448,7 +455,11 @@ class Panel:
         self.h_valid.content, self.h_facts.content = text.facts(v)
         self.h_inspect.content = text.inspect_text(v)
         self.h_summary.content = text.summary(v)
-        self.h_saved.content = f"Saved: `{v.setting.saved}`" if v.setting.saved else ""
+        self.h_saved.content = (
+            f"Saved: `{v.setting.saved}` (and sent to this browser as a download)"
+            if v.setting.saved
+            else ""
+        )
         self._chart(self.h_plot, plot.velocity_chart(v))
         self._chart(self.h_metric_plot, plot.metric_chart(v, self.h_metric.value))
         strip = text.event_strip_html(plot.run_events(v), n, shown_step)

@@ -146,3 +146,22 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
         type_into(tab, "harm max", "0,005", confirm="")
         assert until(lambda: pg.limits.get("harm") == pytest.approx(0.005))
         assert pg.panel.h_scale["harm"].value == pytest.approx(np.log10(0.005), abs=1e-3)
+
+
+def test_save_recording_downloads_a_readable_rrd(insp, tmp_path):
+    import rerun as rr
+
+    with chromium() as browser:
+        tab, pg = open_tab(browser, insp, accept_downloads=True)
+        assert pg.wait_idle(120)
+        tab.get_by_role("tab", name="Run").click()
+        with tab.expect_download(timeout=60_000) as dl:
+            tab.get_by_role("button", name="Save recording").click()
+        got = tmp_path / dl.value.suggested_filename
+        dl.value.save_as(got)
+    assert got.suffix == ".rrd" and got.stat().st_size > 1000
+    reader = rr.chunk.RrdReader(got)
+    assert len(reader.recordings()) == 1
+    paths = {c.entity_path for c in reader.stream()}
+    assert "/ego/body" in paths and "/plots/motion/velocity" in paths
+    assert pg.saved is not None and got.read_bytes() == open(pg.saved, "rb").read()

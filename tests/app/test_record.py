@@ -121,3 +121,14 @@ def test_metadata(run):
     assert meta["scenario"] == "left-turn-cyclist"
     assert meta["occluscope_version"] == record.version() != ""
     assert "date" in meta and "thresholds" in meta
+
+
+def test_recordings_are_readable_by_others(rrd, tmp_path):
+    import os
+    import stat
+
+    from occluscope.app.common import atomic_write_text
+
+    assert stat.S_IMODE(os.stat(rrd).st_mode) == 0o644  # run --record, sweep --recordings
+    atomic_write_text(tmp_path / "summary.json", "{}")  # --json goes the same way
+    assert stat.S_IMODE(os.stat(tmp_path / "summary.json").st_mode) == 0o644

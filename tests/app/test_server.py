@@ -4,6 +4,7 @@ synchronously), then check the scene handles and the inspector's state."""
 from __future__ import annotations
 
 import socket
+import stat
 import threading
 import time
 
@@ -245,6 +246,9 @@ def test_save_recording(insp, page):
     path = page.save_recording()
     assert path is not None and path.is_file() and path.suffix == ".rrd"
     assert str(path.resolve()) in page.panel.h_saved.content
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # others may read what was shared
+    base = page.save_recording("baseline")
+    assert base is not None and "__baseline__" in base.name and base != path
 
 
 def test_playback_advances(insp, page):
