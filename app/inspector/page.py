@@ -16,6 +16,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .catalog import Catalog
 from .panel import Panel
 from .runs import RunKey, Runs, baseline_key, failure_text, key_slug, run_key
@@ -77,6 +79,7 @@ class Page:
 
         self.scene = Scene(scene, cameras, clients)
         self.panel = Panel(self, gui, catalog.names(), layers)
+        scene.on_click()(self._on_click)
         self._publish()
         runs.listen(self._on_runs)
         self._player = threading.Thread(target=self._play, name="occluscope-play", daemon=True)
@@ -191,6 +194,24 @@ class Page:
     def wake(self) -> None:
         with self.lock:
             self._wake.notify_all()
+
+    def _on_click(self, event: Any) -> None:
+        """A click in the scene picks the candidate under it for the Inspect tab."""
+        o, d = np.asarray(event.ray_origin, float), np.asarray(event.ray_direction, float)
+        if abs(d[2]) < 1e-9:
+            return
+        t = -o[2] / d[2]
+        if t <= 0:
+            return
+        x, y = o[:2] + t * d[:2]
+        # a few pixels' worth of tolerance at the camera's height
+        radius = max(0.5, 0.02 * abs(o[2]))
+        v = self.view()
+        idx = self.scene.pick_at(v, float(x), float(y), radius)
+        if idx is None:
+            return
+        self.panel.pick_candidate(idx)
+        self.notify(event.client, f"candidate #{idx}: see the Inspect tab", "Candidate picked")
 
     # ----------------------------------------------------------------- runs
     def _on_runs(self, key: RunKey | None, n: int) -> None:

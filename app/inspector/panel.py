@@ -422,6 +422,17 @@ class Panel:
             self.set_quietly(self.h_pick, ok)  # the field shows the candidate actually shown
         page.refresh()
 
+    def pick_candidate(self, idx: int) -> None:
+        """Show candidate `idx` (by index) in the Inspect tab."""
+        page = self.page
+        with page.lock:
+            page.pick_mode = "index"
+            page.pick = int(idx)
+            page.notice = None
+        self.set_quietly(self.h_pick_mode, "index")
+        self.set_quietly(self.h_pick, int(idx))
+        page.refresh()
+
     def _on_follow(self) -> None:
         with self.page.lock:
             self.page.follow = bool(self.h_follow.value)

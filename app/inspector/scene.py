@@ -9,13 +9,14 @@ from typing import Any
 import numpy as np
 
 from occluscope.layers import frame_drawables, static_drawables
-from occluscope.layers.drawables import PICKED, Lines
+from occluscope.layers.drawables import INVALID_OCCLUSION, PICKED, Lines, Points
 from occluscope.layers.viser_sink import ViserSink, frame_camera
 
 from .snapshot import View
 
 HIDDEN_NODES = ("obstacles/hidden", "obstacles/hidden_labels")  # "hidden ground truth"
 SELECTED_NODE = "trajectories/selected"
+CONFLICT_NODE = "trajectories/conflict"  # where the picked candidate fails a limit
 
 
 def route_bounds(
@@ -115,11 +116,38 @@ class Scene:
             self._draw_selected(v)
 
     def _draw_selected(self, v: View) -> None:
+        """The candidate picked in the Inspect tab and, for each limit it fails, where it
+        and the phantom behind the failure are at the failing step."""
         frame, idx = v.frame, v.picked
         strips: tuple = ()
         if idx is not None:
             strips = (np.column_stack([frame.candidates.x[idx], frame.candidates.y[idx]]),)
-        self.sink.draw([Lines(SELECTED_NODE, strips, PICKED, width=5.0, z=0.9)], group="selected")
+        pts = []
+        for e in v.explanations:
+            k = min(e.step, frame.candidates.steps - 1)
+            pts.append((frame.candidates.x[idx, k], frame.candidates.y[idx, k]))
+            pts.append((frame.predictions.x[e.prediction, k], frame.predictions.y[e.prediction, k]))
+        xy = np.array(pts, dtype=float).reshape(-1, 2)
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        self.sink.draw(
+            [
+                Lines(SELECTED_NODE, strips, PICKED, width=5.0, z=0.9),
+                Points(CONFLICT_NODE, xy, INVALID_OCCLUSION, size=1.2, z=0.95),
+            ],
+            group="selected",
+        )
+
+    def pick_at(self, v: View, x: float, y: float, radius: float) -> int | None:
+        """The candidate whose path passes nearest to (x, y), within `radius` m."""
+        frame = v.frame
+        if frame is None or frame.candidates.n == 0:
+            return None
+        cx, cy = np.asarray(frame.candidates.x), np.asarray(frame.candidates.y)
+        with np.errstate(invalid="ignore"):
+            d = np.hypot(cx - x, cy - y)
+        d = np.where(np.isfinite(d), d, np.inf).min(axis=1)
+        i = int(np.argmin(d))
+        return i if d[i] <= radius else None
 
     def clear(self) -> None:
         """An empty scene (the layers' frames stay, with their visibility)."""

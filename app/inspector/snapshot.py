@@ -71,6 +71,7 @@ class View:
     in_cache: bool = False
     last_run_seconds: float | None = None
     picked: int | None = None
+    explanations: tuple = ()  # core.explain.Explanation per limit the picked one fails
 
     @property
     def scenario(self) -> str:
@@ -150,6 +151,7 @@ def take_view(setting: Setting, runs: Runs) -> View:
         frame, source_cfg, source = live_main.frames[-1], live_main.config, "live"
     if frame is not None and setting.occlusion and frame.metrics is not None:
         frame = rejudge(frame, Thresholds.from_mapping(setting.limit_map))
+    picked = picked_index(frame, setting.pick_mode, setting.pick)
     return View(
         setting,
         want,
@@ -169,5 +171,23 @@ def take_view(setting: Setting, runs: Runs) -> View:
         failed=failed,
         in_cache=in_cache,
         last_run_seconds=took,
-        picked=picked_index(frame, setting.pick_mode, setting.pick),
+        picked=picked,
+        explanations=explain_failures(frame, picked, setting, source_cfg),
     )
+
+
+def explain_failures(frame: Any, picked: int | None, setting: Setting, cfg: Any) -> tuple:
+    """Which phantom and which step make each limit the picked candidate fails fail."""
+    if frame is None or picked is None or frame.metrics is None or not setting.occlusion:
+        return ()
+    from occluscope.core.assess import failed_limits
+    from occluscope.core.explain import explain
+
+    limits = setting.limit_map
+    ego = getattr(cfg, "ego", None)
+    out = []
+    for name in failed_limits(frame.metrics, picked, limits):
+        e = explain(frame, picked, name, limits[name], ego)
+        if e is not None:
+            out.append(e)
+    return tuple(out)

@@ -266,7 +266,24 @@ def inspect_text(v: View) -> str:
             lines.append(f"| {name} | {fmt(x)} | {lim_s} | {mark} |")
         lines.append("")
         lines.append("failed limits: " + (", ".join(failed) if failed else "none"))
+        lines += [why_it_fails(frame, e) for e in v.explanations]
     return "\n".join(lines)
+
+
+def why_it_fails(frame, e) -> str:
+    """One line: the metric, the phantom behind it (agent, blind spot) and the step."""
+    from occluscope.layers.spawn_points import spawn_label
+
+    op = ">" if e.metric in MAXIMA else "<"
+    where = ""
+    if 0 <= e.spawn < frame.spawn.n:
+        sp = frame.spawn
+        where = f", {spawn_label(sp.kind[e.spawn], sp.agent[e.spawn], sp.cause[e.spawn])}"
+    return (
+        f"- **{e.metric}** {fmt(e.value)} {op} {e.limit:g}: phantom {e.kind.label} "
+        f"(agent {e.agent}{where}) at horizon step **{e.step}**, {e.time:.1f} s ahead "
+        f"({e.how}); marked in the scene"
+    )
 
 
 def summary(v: View) -> str:

@@ -387,3 +387,54 @@ def test_a_frame_is_drawn_whole_in_place(insp, page):
     assert new.get("RemoveSceneNodeMessage", 0) == 0, new
     for t in ("BatchedMeshesMessage", "LineSegmentsMessage", "PointCloudMessage", "MeshMessage"):
         assert made.get(t, 0) == 0, made
+
+
+def test_click_a_candidate_and_see_which_phantom_and_step_fail_it(insp, page):
+    """A click in the scene on a candidate's path picks it; the Inspect tab says, for
+    each limit it fails, which phantom and which horizon step make it fail, and the scene
+    marks both positions at that step."""
+    from types import SimpleNamespace
+
+    from occluscope.core.assess import failed_limits
+
+    page.panel.set_limits({"risk": 1e-4, "cp": 1e-3})
+    assert insp.wait_idle(120)
+    run = insp.runs[page.shown[page.scenario]]
+    limits = {"risk": 1e-4, "cp": 1e-3}
+    hit = next(
+        (f.step, int(i))
+        for f in run.frames
+        if f.metrics is not None
+        for i in np.flatnonzero(f.feasible & f.collision_free)
+        if failed_limits(f.metrics, int(i), limits)
+    )
+    page.panel.h_step.value = hit[0]
+    frame = page.view().frame
+    i = hit[1]
+    k = frame.candidates.steps - 1  # a path's end tells the fan's paths apart best
+    x, y = float(frame.candidates.x[i, k]), float(frame.candidates.y[i, k])
+    radius = max(0.5, 0.02 * 40.0)  # the page's click tolerance at 40 m
+    click = SimpleNamespace(ray_origin=(x, y, 40.0), ray_direction=(0.0, 0.0, -1.0), client=None)
+    page._on_click(click)  # what viser calls for a click in this page's scene
+    page.refresh(wait=True)
+    v = page.view()
+    assert v.setting.pick_mode == "index" and page.panel.h_pick_mode.value == "index"
+    picked = v.picked
+    fr = v.frame
+    assert np.hypot(fr.candidates.x[picked, k] - x, fr.candidates.y[picked, k] - y) <= radius
+    text_ = page.panel.h_inspect.content
+    failing = failed_limits(fr.metrics, picked, v.limits)
+    assert failing and len(v.explanations) == len(failing)
+    for e in v.explanations:
+        assert f"**{e.metric}**" in text_ and f"horizon step **{e.step}**" in text_
+        assert f"phantom {e.kind.label}" in text_
+    (h,) = page.scene.sink._handles["trajectories/conflict"]
+    assert np.asarray(h.points).shape == (2 * len(v.explanations), 3) and h.visible
+    # a click on empty ground picks nothing
+    far = SimpleNamespace(
+        ray_origin=(x + 500, y + 500, 40.0), ray_direction=(0, 0, -1), client=None
+    )
+    page._on_click(far)
+    assert page.view().picked == picked
+    page.panel.reset_limits()
+    assert insp.wait_idle(120)
