@@ -76,6 +76,7 @@ class Page:
         # What the page shows: scenario -> run key on screen, and the one before it.
         self.shown: dict[str, RunKey] = {}
         self.previous: dict[str, RunKey] = {}
+        self.uploads: list[str] = []  # files opened in this page
 
         self.scene = Scene(scene, cameras, clients)
         self.panel = Panel(self, gui, catalog.names(), layers)
@@ -86,6 +87,11 @@ class Page:
         self._player.start()
 
     # ----------------------------------------------------------------- setting
+    def choices(self) -> list[str]:
+        """The scenarios this page offers: the catalog's and the files it opened."""
+        with self.lock:
+            return self.catalog.names() + list(self.uploads)
+
     def wanted_key(self) -> RunKey:
         with self.lock:
             return run_key(self.scenario, self.limits if self.occlusion else {}, self.occlusion)

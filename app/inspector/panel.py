@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import threading
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -87,6 +88,12 @@ class Panel:
             "Scenario", tuple(scenarios), initial_value=page.scenario
         )
         self.h_scenario.on_update(lambda _: self._on_scenario())
+        self.h_upload = gui.add_upload_button(
+            "Open a CommonRoad file",
+            mime_type=".xml",
+            hint="opened for this page only, kept in a private temporary folder",
+        )
+        self.h_upload.on_upload(lambda e: self._on_upload(e.target.value, e.client))
         self.h_step = gui.add_slider("Timestep", 0, 1, 1, 0)
         self.h_step.on_update(lambda e: self._on_step(e.client))
         self.h_events = gui.add_html(text.event_strip_html((), 1, 0))
@@ -215,12 +222,29 @@ class Panel:
         page = self.page
         name = self.h_scenario.value
         with page.lock:
-            if name not in page.catalog:  # never load anything outside the catalog
+            if name not in page.choices():  # never load anything outside the catalog
                 name = page.scenario
             page.choose_scenario(name)
         if self.h_scenario.value != name:
             self.h_scenario.value = name
         page.refresh()
+
+    def _on_upload(self, upload: Any, client=None) -> None:
+        from ..common import UserError
+
+        name = getattr(upload, "name", "upload")
+        try:
+            added = self.page.catalog.add_upload(name, bytes(getattr(upload, "content", b"")))
+        except UserError as e:
+            with self.page.lock:
+                self.page.error = f"could not open {Path(str(name)).name}: {e}"
+            self.page.notify(client, str(e), "Could not open the file")
+            self.page.refresh()
+            return
+        with self.page.lock:
+            self.page.uploads.append(added)
+        self.h_scenario.options = tuple(self.page.choices())
+        self.h_scenario.value = added  # its callback loads it
 
     def _on_step(self, client=None) -> None:
         if self.quiet():
@@ -442,7 +466,7 @@ class Panel:
         """A client message can set the dropdown's value without its callback running
         (viser applies the value, then fails on a bad companion field such as injected
         options): a value outside the catalog is put back to the loaded scenario."""
-        if self.h_scenario.value not in self.page.catalog:
+        if self.h_scenario.value not in self.page.choices():
             self.h_scenario.value = name
 
     # ----------------------------------------------------------------- show a view

@@ -194,6 +194,7 @@ class Inspector:
         for p in pages:
             p.close()
         self.runs.close()
+        self.catalog.close()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
 

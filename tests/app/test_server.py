@@ -438,3 +438,52 @@ def test_click_a_candidate_and_see_which_phantom_and_step_fail_it(insp, page):
     assert page.view().picked == picked
     page.panel.reset_limits()
     assert insp.wait_idle(120)
+
+
+def test_open_a_file_from_disk_in_the_page(insp, page, tmp_path):
+    """A CommonRoad file opened in the page is checked like any other input, kept in a
+    private temporary folder, offered to this page only, and loaded; a broken one is a
+    one-line message and is not kept."""
+    import asyncio
+    from types import SimpleNamespace
+
+    from inspectkit import Client
+
+    from occluscope.core.commonroad import write_world
+    from occluscope.scenarios.generate import build
+
+    write_world(build("left-turn-cyclist-clear"), tmp_path / "mine.xml")
+    good = (tmp_path / "mine.xml").read_bytes()
+    ui = page.panel
+    for name, content, says in (
+        ("notes.txt", b"hello", "must end in .xml"),
+        ("empty.xml", b"", "empty"),
+        ("half.xml", good[:4000], "half.xml: truncated or malformed XML"),
+    ):
+        ui._on_upload(SimpleNamespace(name=name, content=content))
+        assert says in page.view().error, page.view().error
+        assert "Traceback" not in ui.h_status.content
+    assert not page.uploads and not insp.catalog.uploads
+    ui._on_upload(SimpleNamespace(name="../../mine.xml", content=good))
+    (name,) = page.uploads
+    assert name == "opened: mine" and page.scenario == name
+    path = insp.catalog.path_of(name)
+    assert path.read_bytes() == good and (path.stat().st_mode & 0o077) == 0
+    assert (path.parent.stat().st_mode & 0o077) == 0  # a private folder
+    assert insp.wait_idle(120) and page.shown[name] == page.wanted_key()
+    assert name in ui.h_scenario.options
+    assert "ego/body" in page.scene.sink.names
+
+    async def other_page() -> tuple:
+        c = await Client.connect(insp.port, insp)
+        opts = c.page.panel.h_scenario.options
+        await c.set("Scenario", name)  # it cannot pick what another page opened
+        await c.pump(seconds=1.0)
+        out = (opts, c.page.scenario)
+        await c.close()
+        return out
+
+    opts, chosen = asyncio.run(other_page())
+    assert name not in opts and chosen != name
+    ui.h_scenario.value = "parked-cars-pedestrian"
+    assert insp.wait_idle(120)
