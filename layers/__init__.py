@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from .drawables import Drawable
+from .drawables import Drawable, Labels
 from .ego import ego_drawables
+from .labels import layout
 from .obstacles import obstacle_drawables
 from .phantoms import phantom_drawables
 from .road import road_drawables
@@ -44,12 +45,13 @@ def static_drawables(run_or_world: Any, ref: Any = None) -> list[Drawable]:
 
 def frame_drawables(frame: Any, config: Any = None) -> dict[str, list[Drawable]]:
     """Every per-step layer of one Frame. `config` (a SimConfig) gives the ego size and the
-    sensor range; defaults apply without it."""
+    sensor range; defaults apply without it. Labels of all layers are laid out together,
+    so that none prints over another."""
     ego_params = getattr(config, "ego", None)
     sensor = getattr(getattr(config, "perception", None), "sensor", None)
     radius = getattr(sensor, "radius", None)
     fov = getattr(sensor, "fov", 360.0)
-    return {
+    layers = {
         "visibility": visibility_drawables(frame.visibility, radius, fov),
         "spawn_points": spawn_drawables(frame.spawn),
         "phantoms": phantom_drawables(frame.predictions),
@@ -59,6 +61,12 @@ def frame_drawables(frame: Any, config: Any = None) -> dict[str, list[Drawable]]
         "obstacles": obstacle_drawables(frame.obstacles, frame.detected),
         "ego": ego_drawables(frame.ego, ego_params, frame.events, frame.candidates, frame.chosen),
     }
+    where = [(layer, i) for layer, ds in layers.items() for i, d in enumerate(ds)]
+    where = [(layer, i) for layer, i in where if isinstance(layers[layer][i], Labels)]
+    placed = layout([layers[layer][i] for layer, i in where])
+    for (layer, i), d in zip(where, placed, strict=True):
+        layers[layer][i] = d
+    return layers
 
 
 def all_frame_drawables(frame: Any, config: Any = None) -> list[Drawable]:

@@ -33,6 +33,7 @@ from ._mesh import (
     yaw_wxyz,
 )
 from .drawables import Boxes, Drawable, Ellipses, Labels, Lines, Points, Polygons
+from .labels import HEIGHT as LABEL_HEIGHT
 
 MAX_LABELS = 40
 OUTLINE_WIDTH = 1.5
@@ -400,7 +401,16 @@ class ViserSink:
         return out
 
     def _label(self, path: str, text: str, pos: tuple[float, float, float]) -> Any:
-        return self.scene.add_label(path, text, position=pos)
+        # in map metres and centred on its position: the layout that keeps labels apart
+        # (layers/labels.py) then holds at every zoom
+        return self.scene.add_label(
+            path,
+            text,
+            position=pos,
+            font_size_mode="scene",
+            font_scene_height=LABEL_HEIGHT,
+            anchor="center-center",
+        )
 
 
 def _kind(d: Drawable) -> tuple:
