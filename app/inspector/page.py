@@ -70,6 +70,7 @@ class Page:
         self.playing = False
         self.speed = 1.0
         self.follow = False  # camera follows the ego
+        self.top_down = True  # a camera tipped into 3D is put back
         self.notice: str | None = None  # the last input that had to be corrected
         self.saved: str | None = None
         self.error: str | None = None  # this page's own failures (drawing, saving)
@@ -200,6 +201,13 @@ class Page:
     def wake(self) -> None:
         with self.lock:
             self._wake.notify_all()
+
+    def on_camera(self, camera: Any) -> None:
+        """The page's camera moved (viser calls this on every camera message)."""
+        with self.lock:
+            if self._closing or not self.top_down:
+                return
+        self.scene.keep_top_down(camera)
 
     def _on_click(self, event: Any) -> None:
         """A click in the scene picks the candidate under it for the Inspect tab."""

@@ -105,6 +105,9 @@ class Panel:
         self.h_stepper.on_click(lambda e: self.step_by(-1 if "back" in e.target.value else 1))
         self.h_speed = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value=next(iter(SPEEDS)))
         self.h_speed.on_update(lambda _: self._on_speed())
+        self.h_fit = gui.add_button("Fit to ego", hint="frame the ego and 60 m ahead")
+        self.h_fit.on_click(lambda _: page.scene.fit_to_ego(page.view()))
+        self.h_keys = gui.add_markdown("keys: space play / pause · ← → step")
         self.h_valid = gui.add_markdown("Valid trajectories: -")
 
         tabs = gui.add_tab_group()
@@ -204,6 +207,19 @@ class Panel:
             self.h_hidden.on_update(lambda _: self._on_hidden())
             self.h_follow = gui.add_checkbox("Camera follows ego", False)
             self.h_follow.on_update(lambda _: self._on_follow())
+            self.h_top = gui.add_checkbox(
+                "Keep the view top-down",
+                True,
+                hint="the mouse's left drag tips viser's camera into 3D; this puts it back",
+            )
+            self.h_top.on_update(lambda _: self._on_top_down())
+        # Keyboard (viser's command hotkeys; ignored while typing into a field).
+        self.k_play = gui.add_command("Play / pause", hotkey="space")
+        self.k_play.on_trigger(lambda _: self.toggle_play())
+        self.k_back = gui.add_command("Step back", hotkey="arrowleft")
+        self.k_back.on_trigger(lambda _: self.step_by(-1))
+        self.k_fwd = gui.add_command("Step forward", hotkey="arrowright")
+        self.k_fwd.on_trigger(lambda _: self.step_by(1))
 
     # ----------------------------------------------------------------- helpers
     def quiet(self) -> bool:
@@ -456,6 +472,10 @@ class Panel:
         self.set_quietly(self.h_pick_mode, "index")
         self.set_quietly(self.h_pick, int(idx))
         page.refresh()
+
+    def _on_top_down(self) -> None:
+        with self.page.lock:
+            self.page.top_down = bool(self.h_top.value)
 
     def _on_follow(self) -> None:
         with self.page.lock:

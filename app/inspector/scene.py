@@ -14,13 +14,15 @@ from occluscope.layers.viser_sink import ViserSink, frame_camera
 
 from .snapshot import View
 
+TILT_TOLERANCE = 2.0  # degrees a top-down camera may lean before it is put back
+AHEAD, MARGIN = 60.0, 10.0  # m framed ahead of the ego, and around it
 HIDDEN_NODES = ("obstacles/hidden", "obstacles/hidden_labels")  # "hidden ground truth"
 SELECTED_NODE = "trajectories/selected"
 CONFLICT_NODE = "trajectories/conflict"  # where the picked candidate fails a limit
 
 
 def route_bounds(
-    world, reference, margin: float = 10.0, ahead: float = 60.0
+    world, reference, margin: float = MARGIN, ahead: float = AHEAD
 ) -> tuple[float, float, float, float]:
     """Bounds (xmin, ymin, xmax, ymax) of the start of the ego's route: the reference path
     from the ego's start towards the goal, at most `ahead` m of it (a long street would
@@ -52,8 +54,10 @@ def route_bounds(
             i1 = int(np.searchsorted(s_ref, s_ref[i0] + (ahead if i1 >= i0 else -ahead)))
         lo, hi = sorted((i0, min(i1, len(xy) - 1)))
         pts.append(xy[lo : hi + 1])
-    elif goal is not None:
-        pts.append(goal[None, :])
+    else:  # no route yet: the start and the road ahead of it, never the whole map
+        ahead_pt = start + ahead * np.array([np.cos(p.heading), np.sin(p.heading)])
+        pts.append(ahead_pt[None, :])
+        goal_box = None
     if goal_box is not None:
         pts.append(goal_box)
     pts = np.vstack(pts)
@@ -167,6 +171,41 @@ class Scene:
     def frame_client(self, client: Any) -> None:
         if self.bounds is not None:
             _quiet(lambda: frame_camera(client, self.bounds))
+
+    def keep_top_down(self, camera: Any) -> None:
+        """Put a camera the mouse tipped into 3D back straight above what it looks at,
+        keeping its distance (zoom); called on every camera update while the page keeps
+        the view top-down."""
+        pos = np.asarray(camera.position, float)
+        look = np.asarray(camera.look_at, float)
+        off = pos - look
+        dist = float(np.linalg.norm(off))
+        if dist < 1e-6 or off[2] <= 0:
+            tilt = 180.0
+        else:
+            tilt = float(np.degrees(np.arccos(min(1.0, off[2] / dist))))
+        if tilt <= TILT_TOLERANCE:
+            return
+        _quiet(lambda: self._set_top_down(camera, look, dist))
+
+    @staticmethod
+    def _set_top_down(camera: Any, look: np.ndarray, dist: float) -> None:
+        camera.up_direction = (0.0, 1.0, 0.0)
+        camera.position = (float(look[0]), float(look[1]) - 0.01, float(look[2]) + dist)
+        camera.look_at = (float(look[0]), float(look[1]), float(look[2]))
+
+    def fit_to_ego(self, v: View) -> None:
+        """Frame the ego and the 60 m ahead of it, top-down."""
+        frame = v.frame
+        if frame is None:
+            return
+        ego = frame.ego
+        a = np.array([ego.x, ego.y])
+        b = a + AHEAD * np.array([np.cos(ego.heading), np.sin(ego.heading)])
+        lo, hi = np.minimum(a, b) - MARGIN, np.maximum(a, b) + MARGIN
+        bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        for target in self.cameras():
+            _quiet(lambda t=target: frame_camera(t, bounds))
 
     def follow(self, x: float, y: float) -> None:
         """Centre every client's camera on (x, y), keeping its height (zoom) and angle."""

@@ -132,6 +132,7 @@ class Inspector:
             limits=self.initial_limits,
             out_dir=self.out_dir,
         )
+        client.camera.on_update(page.on_camera)
         with self._lock:
             closing = self._closing
             if not closing:

@@ -165,3 +165,34 @@ def test_save_recording_downloads_a_readable_rrd(insp, tmp_path):
     paths = {c.entity_path for c in reader.stream()}
     assert "/ego/body" in paths and "/plots/motion/velocity" in paths
     assert pg.saved is not None and got.read_bytes() == open(pg.saved, "rb").read()
+
+
+def test_keys_play_and_step_and_fit_to_ego(insp):
+    """Space plays and pauses, the arrow keys step (not while typing into a field);
+    'Fit to ego' frames the ego top-down."""
+    with chromium() as browser:
+        tab, pg = open_tab(browser, insp)
+        assert pg.wait_idle(120)
+        tab.mouse.click(200, 200)  # focus the page (a click on the scene)
+        tab.keyboard.press("ArrowRight")
+        tab.keyboard.press("ArrowRight")
+        assert until(lambda: pg.step == 2)
+        tab.keyboard.press("ArrowLeft")
+        assert until(lambda: pg.step == 1)
+        tab.keyboard.press("Space")
+        assert until(lambda: pg.playing)
+        tab.keyboard.press("Space")
+        assert until(lambda: not pg.playing)
+        here = pg.step
+        type_into(tab, "cp max", "", confirm="")
+        tab.keyboard.press("ArrowRight")  # in a text field the key moves the caret only
+        time.sleep(0.5)
+        assert pg.step == here
+        type_into(tab, "Timestep", "20")
+        assert until(lambda: pg.step == 20)
+        tab.get_by_role("button", name="Fit to ego").click()
+        ego = ego_of(pg)
+        client = insp.server.get_clients()[next(c for c, p in insp.pages.items() if p is pg)]
+        assert until(lambda: np.linalg.norm(np.asarray(client.camera.look_at)[:2] - ego) < 31)
+        pos, look = np.asarray(client.camera.position), np.asarray(client.camera.look_at)
+        assert np.linalg.norm(pos[:2] - look[:2]) < 0.05  # straight down

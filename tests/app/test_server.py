@@ -487,3 +487,41 @@ def test_open_a_file_from_disk_in_the_page(insp, page, tmp_path):
     assert name not in opts and chosen != name
     ui.h_scenario.value = "parked-cars-pedestrian"
     assert insp.wait_idle(120)
+
+
+def test_a_tipped_camera_is_put_back_top_down_and_framing_stays_near_the_ego(insp, page):
+    import asyncio
+
+    import msgspec
+    from inspectkit import CAMERA, Client
+
+    from occluscope.app.inspector.scene import route_bounds
+
+    async def tip() -> tuple:
+        c = await Client.connect(insp.port, insp)
+        cid = next(k for k, p in insp.pages.items() if p is c.page)
+        cam = insp.server.get_clients()[cid].camera
+        c.page.refresh(wait=True)  # its first framing is done before the mouse tips it
+        await c.pump(seconds=0.5)
+        tipped = dict(CAMERA, position=[30.0, -60.0, 25.0], look_at=[5.0, 2.0, 0.0])
+        await c.ws.send(msgspec.msgpack.encode(tipped))
+        await c.pump(
+            lambda _: np.allclose(cam.look_at, [5.0, 2.0, 0.0]) and cam.position[2] > 50, 10
+        )
+        pos, look = np.asarray(cam.position), np.asarray(cam.look_at)
+        c.page.panel.h_top.value = False  # and when asked, tilting is left alone
+        await c.ws.send(msgspec.msgpack.encode(tipped))
+        await c.pump(seconds=1.0)
+        free = np.asarray(cam.position)
+        await c.close()
+        return pos, look, free
+
+    pos, look, free = asyncio.run(tip())
+    assert np.allclose(pos[:2], look[:2], atol=0.05) and pos[2] > look[2]
+    dist = np.linalg.norm(np.array([30.0, -60.0, 25.0]) - np.array([5.0, 2.0, 0.0]))
+    assert np.linalg.norm(pos - look) == pytest.approx(dist, rel=1e-3)  # zoom kept
+    assert free[0] == pytest.approx(30.0)
+    # before the route is known the view is the start and 60 m ahead, never the map
+    world = insp.runs.worlds[page.scenario]
+    x0, y0, x1, y1 = route_bounds(world, None)
+    assert max(x1 - x0, y1 - y0) <= 60 + 2 * 10 + 1e-6
