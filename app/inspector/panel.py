@@ -500,6 +500,9 @@ class Panel:
         if int(self.h_step.value) != shown_step:
             self.set_quietly(self.h_step, shown_step)  # not fed back into the user's step
         self.h_play.label = "Pause" if v.setting.playing else "Play"
+        hint = text.scenario_hint(v.scenario, self.page.catalog.path_of(v.scenario))
+        if self.h_scenario.hint != hint:
+            self.h_scenario.hint = hint
         self.h_status.content = text.status_text(v)
         if v.live is not None:
             self.h_progress.value = v.live.progress

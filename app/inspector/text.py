@@ -145,6 +145,13 @@ def fmt(v: float | None, digits: int = 3) -> str:
     return f"{v:.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
 
 
+def scenario_hint(name: str, path) -> str:
+    """The scenario's full name and where it comes from (shown on hover)."""
+    if path is None:
+        return f"{name}: bundled with occluscope"
+    return f"{name}: {path}"
+
+
 def status_text(v: View) -> str:
     want = v.want
     live = v.live

@@ -270,11 +270,14 @@ def test_scenario_dir_and_switching(tmp_path):
     write_world(build("parked-cars-pedestrian-clear"), tmp_path / "my-street.xml")
     (tmp_path / "broken.xml").write_text("<not commonroad")
     with serving("left-turn-cyclist", tmp_path, max_time=1.0) as insp, headless(insp) as page:
-        assert "my-street" in page.panel.h_scenario.options
-        assert "broken" in page.panel.h_scenario.options
+        opts = list(page.panel.h_scenario.options)
+        assert "my-street" in opts and "broken" in opts
+        assert opts.index("my-street") > opts.index("parked-cars-pedestrian")  # by folder
+        assert page.panel.h_scenario.hint == "left-turn-cyclist: bundled with occluscope"
         page.panel.h_scenario.value = "my-street"
         assert insp.wait_idle(120)
         assert page.shown["my-street"] == page.wanted_key()
+        assert page.panel.h_scenario.hint == f"my-street: {tmp_path / 'my-street.xml'}"
         page.panel.h_scenario.value = "broken"
         insp.wait_idle(30)
         assert (
