@@ -10,7 +10,7 @@ import numpy as np
 
 from occluscope.layers import frame_drawables, static_drawables
 from occluscope.layers.drawables import INVALID_OCCLUSION, PICKED, Lines, Points
-from occluscope.layers.viser_sink import ViserSink, frame_camera
+from occluscope.layers.viser_sink import ViserSink, camera_pose, frame_camera
 
 from .snapshot import View
 
@@ -24,42 +24,32 @@ CONFLICT_NODE = "trajectories/conflict"  # where the picked candidate fails a li
 def route_bounds(
     world, reference, margin: float = MARGIN, ahead: float = AHEAD
 ) -> tuple[float, float, float, float]:
-    """Bounds (xmin, ymin, xmax, ymax) of the start of the ego's route: the reference path
-    from the ego's start towards the goal, at most `ahead` m of it (a long street would
-    otherwise be framed as a thin strip), plus a margin."""
+    """Bounds (xmin, ymin, xmax, ymax) of the ego's start and the next `ahead` m of its
+    route (up to the goal when that is nearer), plus a margin: a scenario opens on the
+    ego and the road ahead of it, not on the whole map."""
     p = world.problem
     start = np.array([p.x, p.y])
     pts = [start[None, :]]
-    goal = None
-    goal_box = None
-    g = p.goal
-    if g.area is not None and not g.area.is_empty:
-        c = g.area.centroid
-        goal = np.array([c.x, c.y])
-        b = g.area.bounds
-        goal_box = np.array([b[:2], b[2:]])
-    elif g.lanelets and g.lanelets[0] in world.road.lanelets:
-        c = world.road.lanelets[g.lanelets[0]].polygon.centroid
-        goal = np.array([c.x, c.y])
     if reference is not None:
         xy = np.asarray(reference.xy)
-        i0 = int(np.argmin(np.linalg.norm(xy - start, axis=1)))
-        if goal is not None:
-            i1 = int(np.argmin(np.linalg.norm(xy - goal, axis=1)))
-        else:
-            i1 = int(np.searchsorted(np.asarray(reference.s), reference.s[i0] + 50.0))
         s_ref = np.asarray(reference.s)
-        if abs(s_ref[min(i1, len(xy) - 1)] - s_ref[i0]) > ahead:  # goal out of the window
-            goal_box = None
-            i1 = int(np.searchsorted(s_ref, s_ref[i0] + (ahead if i1 >= i0 else -ahead)))
-        lo, hi = sorted((i0, min(i1, len(xy) - 1)))
-        pts.append(xy[lo : hi + 1])
-    else:  # no route yet: the start and the road ahead of it, never the whole map
-        ahead_pt = start + ahead * np.array([np.cos(p.heading), np.sin(p.heading)])
-        pts.append(ahead_pt[None, :])
+        i0 = int(np.argmin(np.linalg.norm(xy - start, axis=1)))
+        s_end = s_ref[i0] + ahead
         goal_box = None
-    if goal_box is not None:
-        pts.append(goal_box)
+        g = p.goal
+        if g.area is not None and not g.area.is_empty:
+            c = g.area.centroid
+            ig = int(np.argmin(np.linalg.norm(xy - np.array([c.x, c.y]), axis=1)))
+            if 0 < s_ref[ig] - s_ref[i0] <= ahead:  # the goal lies within the window
+                s_end = s_ref[ig]
+                b = g.area.bounds
+                goal_box = np.array([b[:2], b[2:]])
+        i1 = int(np.searchsorted(s_ref, s_end))
+        pts.append(xy[i0 : min(i1, len(xy) - 1) + 1])
+        if goal_box is not None:
+            pts.append(goal_box)
+    else:  # no route yet: the start and the road ahead of it
+        pts.append((start + ahead * np.array([np.cos(p.heading), np.sin(p.heading)]))[None, :])
     pts = np.vstack(pts)
     mn, mx = pts.min(0) - margin, pts.max(0) + margin
     return (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
@@ -88,6 +78,10 @@ class Scene:
         self.clients = clients
         self.static_for: tuple[str, bool] | None = None
         self.bounds: tuple[float, float, float, float] | None = None
+        # Where the page last pointed the camera, until the browser reports it there: the
+        # camera messages before that still show the browser's own default camera, which
+        # must not be "corrected" back over the framing.
+        self.pending_look: np.ndarray | None = None
 
     def draw(self, v: View) -> None:
         """The road once per scenario (again when the reference path arrives), then the
@@ -163,14 +157,13 @@ class Scene:
         self.sink.set_layer_visible(layer, visible)
 
     def frame_cameras(self) -> None:
-        if self.bounds is None:
-            return
-        for target in self.cameras():
-            _quiet(lambda t=target: frame_camera(t, self.bounds))
-
-    def frame_client(self, client: Any) -> None:
         if self.bounds is not None:
-            _quiet(lambda: frame_camera(client, self.bounds))
+            self._frame(self.bounds)
+
+    def _frame(self, bounds: tuple[float, float, float, float]) -> None:
+        self.pending_look = np.array(camera_pose(bounds)["look_at"])
+        for target in self.cameras():
+            _quiet(lambda t=target: frame_camera(t, bounds))
 
     def keep_top_down(self, camera: Any) -> None:
         """Put a camera the mouse tipped into 3D back straight above what it looks at,
@@ -178,6 +171,10 @@ class Scene:
         the view top-down."""
         pos = np.asarray(camera.position, float)
         look = np.asarray(camera.look_at, float)
+        if self.pending_look is not None:
+            if np.linalg.norm(look[:2] - self.pending_look[:2]) > 0.5:
+                return
+            self.pending_look = None
         off = pos - look
         dist = float(np.linalg.norm(off))
         if dist < 1e-6 or off[2] <= 0:
@@ -203,9 +200,7 @@ class Scene:
         a = np.array([ego.x, ego.y])
         b = a + AHEAD * np.array([np.cos(ego.heading), np.sin(ego.heading)])
         lo, hi = np.minimum(a, b) - MARGIN, np.maximum(a, b) + MARGIN
-        bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-        for target in self.cameras():
-            _quiet(lambda t=target: frame_camera(t, bounds))
+        self._frame((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
 
     def follow(self, x: float, y: float) -> None:
         """Centre every client's camera on (x, y), keeping its height (zoom) and angle."""

@@ -84,8 +84,8 @@ def event_strip_html(events, n_frames: int, step: int) -> str:
         for k, c in EVENT_COLORS.items()
     )
     return (
-        '<div style="padding:2px 0 0 0">'
-        '<div style="position:relative;height:14px;background:#eee;border-radius:2px">'
+        '<div style="padding:2px 12px 0 12px">'
+        '<div style="position:relative;height:14px;background:#d9d9d9;border-radius:2px">'
         f"{ticks}{now}</div>"
         f'<div style="font-size:11px;color:#555;line-height:16px">events: {key}</div></div>'
     )

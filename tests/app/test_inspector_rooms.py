@@ -135,3 +135,22 @@ def test_hidden_ground_truth_is_drawn_on_top_and_labelled():
     assert hidden.z > max(others)
     labels = ds["obstacles/hidden_labels"]
     assert len(labels.texts) == len(f.hidden) and all(t.startswith("hidden ") for t in labels.texts)
+
+
+def test_a_scenario_opens_on_the_ego_and_the_road_ahead():
+    """A reference path that starts 100 m behind the ego and a goal 500 m ahead: the view
+    is the ego and the next 60 m (plus a margin), not the road behind or the whole map."""
+    from types import SimpleNamespace
+
+    import shapely
+
+    from occluscope.app.inspector.scene import route_bounds
+
+    x = np.linspace(-100.0, 600.0, 701)
+    ref = SimpleNamespace(xy=np.column_stack([x, np.zeros_like(x)]), s=x + 100.0)
+    goal = SimpleNamespace(area=shapely.box(495, -2, 505, 2), lanelets=())
+    world = SimpleNamespace(problem=SimpleNamespace(x=0.0, y=0.0, heading=0.0, goal=goal))
+    assert route_bounds(world, ref) == (-10.0, -10.0, 70.0, 10.0)
+    near = SimpleNamespace(area=shapely.box(35, -2, 45, 2), lanelets=())
+    world_near = SimpleNamespace(problem=SimpleNamespace(x=0.0, y=0.0, heading=0.0, goal=near))
+    assert route_bounds(world_near, ref)[2] == 55.0  # up to the goal's far edge

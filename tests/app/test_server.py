@@ -177,6 +177,11 @@ def test_camera_starts_near_the_ego_on_long_streets(insp, page):
     assert max(x1 - x0, y1 - y0) < max(whole[2] - whole[0], whole[3] - whole[1])
     p = world.problem
     assert x0 <= p.x <= x1 and y0 <= p.y <= y1
+    # the window is the road ahead of the ego, not behind it
+    s, xy = np.asarray(ref.s), np.asarray(ref.xy)
+    i0 = int(np.argmin(np.linalg.norm(xy - [p.x, p.y], axis=1)))
+    ahead = xy[int(np.searchsorted(s, s[i0] + 50))]
+    assert x0 <= ahead[0] <= x1 and y0 <= ahead[1] <= y1
 
 
 def test_layer_and_hidden_toggles(insp, page):
@@ -505,6 +510,11 @@ def test_a_tipped_camera_is_put_back_top_down_and_framing_stays_near_the_ego(ins
         cid = next(k for k, p in insp.pages.items() if p is c.page)
         cam = insp.server.get_clients()[cid].camera
         c.page.refresh(wait=True)  # its first framing is done before the mouse tips it
+        await c.pump(seconds=0.5)
+        framed = [float(x) for x in cam.look_at]  # a browser reports the framing back
+        await c.ws.send(
+            msgspec.msgpack.encode(dict(CAMERA, position=[*framed[:2], 80.0], look_at=framed))
+        )
         await c.pump(seconds=0.5)
         tipped = dict(CAMERA, position=[30.0, -60.0, 25.0], look_at=[5.0, 2.0, 0.0])
         await c.ws.send(msgspec.msgpack.encode(tipped))
