@@ -109,7 +109,9 @@ def type_into(tab, label: str, value: str, confirm: str = "Enter") -> None:
         label,
     )
     box = handle.as_element()
-    box.click()
+    # focus, not click: the panel re-lays itself out while runs stream in, and a click
+    # waits for the element to stand still
+    box.focus()
     box.fill(value)
     if confirm:
         box.press(confirm)
@@ -122,3 +124,11 @@ def until(cond, seconds: float = 15.0) -> bool:
             return True
         time.sleep(0.1)
     return bool(cond())
+
+
+def check(tab, label: str) -> None:
+    """Tick the checkbox labelled `label` (a click event sent to it: the panel re-lays
+    itself out while runs stream in, and a pointer click waits for it to stand still)."""
+    box = tab.get_by_label(label)
+    if not box.is_checked():
+        box.dispatch_event("click")

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from browserkit import (
+    check,
     chromium,
     near,
     needs_chromium,
@@ -53,7 +54,7 @@ def test_page_scene_threshold_and_timestep(insp):
         assert until(lambda: pg.step == k)
         before = shown_valid_count(tab)
         type_into(tab, "cp max", "0")
-        tab.get_by_label("Limit cp").check()
+        check(tab, "Limit cp")
         deadline = time.monotonic() + 20
         after = before
         while after == before and time.monotonic() < deadline:
@@ -80,7 +81,7 @@ def test_page_scene_threshold_and_timestep(insp):
 
         # With "Camera follows ego" the browser's camera is centred on the ego.
         tab.get_by_role("tab", name="Layers").click()
-        tab.get_by_label("Camera follows ego").check()
+        check(tab, "Camera follows ego")
         assert until(lambda: pg.follow)
         type_into(tab, "Timestep", "0")
         assert until(lambda: pg.step == 0)
@@ -111,11 +112,11 @@ def test_two_pages_step_and_set_limits_on_their_own(insp):
         assert b.step == 0 and int(b.panel.h_step.value) == 0
         xa, xb = ego_of(a), ego_of(b)
         assert np.linalg.norm(xa - xb) > 1.0  # the two scenes show different steps
-        tab_b.get_by_label("Limit cp").check()
+        check(tab_b, "Limit cp")
         assert until(lambda: "cp" in b.limits)
         assert "cp" not in a.limits and a.panel.h_enable["cp"].value is False
         # both pages on the same setting again: one run serves both
-        tab_a.get_by_label("Limit cp").check()
+        check(tab_a, "Limit cp")
         assert until(lambda: a.wanted_key() == b.wanted_key()) and insp.wait_idle(120)
         assert insp.stats["runs_started"] - started == 1
         assert a.shown[a.scenario] == b.shown[b.scenario] == a.wanted_key()
@@ -128,7 +129,7 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
         tab, pg = open_tab(browser, insp)
         assert pg.wait_idle(120)
         started = insp.stats["runs_started"]
-        tab.get_by_label("Limit risk").check()
+        check(tab, "Limit risk")
         assert until(lambda: "risk" in pg.limits)
         type_into(tab, "risk max", "", confirm="")
         tab.keyboard.type("1e-3", delay=120)  # "1", "1e", "1e-", "1e-3"
@@ -137,12 +138,12 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
         assert pg.limits["risk"] == pytest.approx(1e-3) and pg.notice is None
         assert insp.stats["runs_started"] - started <= 2  # this setting (and no other)
         type_into(tab, "cp max", "1e9", confirm="")  # pasted: one input event
-        tab.get_by_label("Limit cp").check()
+        check(tab, "Limit cp")
         tab.get_by_text(re.compile(r"cp max: 1e\+09 is outside 0\.\.1, using 1")).first.wait_for(
             timeout=15_000
         )
         assert until(lambda: pg.limits.get("cp") == 1.0)
-        tab.get_by_label("Limit harm").check()
+        check(tab, "Limit harm")
         type_into(tab, "harm max", "0,005", confirm="")
         assert until(lambda: pg.limits.get("harm") == pytest.approx(0.005))
         assert pg.panel.h_scale["harm"].value == pytest.approx(np.log10(0.005), abs=1e-3)
