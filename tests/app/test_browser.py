@@ -128,7 +128,9 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
     with chromium() as browser:
         tab, pg = open_tab(browser, insp)
         assert pg.wait_idle(120)
-        started = insp.stats["runs_started"]
+        applied: list[dict] = []  # every setting the page asked the run cache for
+        choose = pg.choose_limits
+        pg.choose_limits = lambda limits, occ: (applied.append(dict(limits)), choose(limits, occ))
         check(tab, "Limit risk")
         assert until(lambda: "risk" in pg.limits)
         type_into(tab, "risk max", "", confirm="")
@@ -136,7 +138,11 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
         assert until(lambda: pg.limits.get("risk") == pytest.approx(1e-3))
         time.sleep(1.0)
         assert pg.limits["risk"] == pytest.approx(1e-3) and pg.notice is None
-        assert insp.stats["runs_started"] - started <= 2  # this setting (and no other)
+        # never a misread value (-1 clamped to 0, 13, ...): only what was typed, and "1"
+        # only if the machine was slow enough for typing to pause after it
+        risks = {round(a["risk"], 9) for a in applied if "risk" in a}
+        assert risks <= {0.01, 1.0, 0.001}, risks
+        assert len(applied) <= 5, applied  # not one setting per keystroke
         type_into(tab, "cp max", "1e9", confirm="")  # pasted: one input event
         check(tab, "Limit cp")
         tab.get_by_text(re.compile(r"cp max: 1e\+09 is outside 0\.\.1, using 1")).first.wait_for(
