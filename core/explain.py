@@ -11,7 +11,7 @@ is cheap (1 x 1 instead of N x P).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -46,24 +46,13 @@ class Explanation:
     how: str
 
 
+ROW_FIELDS = tuple(f.name for f in fields(PhantomPredictions) if f.name != "t")
+
+
 def one_prediction(pred: PhantomPredictions, p: int) -> PhantomPredictions:
-    """The single prediction row p as a PhantomPredictions of one."""
-    sl = slice(p, p + 1)
-    return replace(
-        pred,
-        agent=pred.agent[sl],
-        spawn=pred.spawn[sl],
-        kind=pred.kind[sl],
-        length=pred.length[sl],
-        width=pred.width[sl],
-        x=pred.x[sl],
-        y=pred.y[sl],
-        heading=pred.heading[sl],
-        v=pred.v[sl],
-        cov=pred.cov[sl],
-        occ_length=pred.occ_length[sl],
-        occ_width=pred.occ_width[sl],
-    )
+    """The single prediction row p as a PhantomPredictions of one (every per-prediction
+    field sliced; the time grid shared)."""
+    return replace(pred, **{f: getattr(pred, f)[p : p + 1] for f in ROW_FIELDS})
 
 
 def explain(

@@ -71,6 +71,21 @@ LAYER_LABELS = {
 }
 
 
+def _chart(gui: Any, series: tuple[dict, ...], title: str, x: str, y: str) -> Any:
+    """An empty uPlot chart for `series` (its data comes with the first view)."""
+    nan = np.full(2, np.nan)
+    return gui.add_uplot(
+        (np.array([0.0, 1.0]),) + (nan,) * len(series),
+        ({"label": x},) + series,
+        title=title,
+        scales={"x": {"time": False}, "y": {"auto": True}},
+        axes=({"label": x}, {"label": y}),
+        legend=plot.CHART_LEGEND,
+        cursor=plot.CHART_CURSOR,
+        aspect=1.3,
+    )
+
+
 class Panel:
     """The GUI of one page, built on `gui` (a viser GuiApi)."""
 
@@ -152,17 +167,8 @@ class Panel:
             self.h_pick.on_update(lambda e: self._on_pick(e.client))
             self.h_inspect = gui.add_markdown("")
         with tabs.add_tab("Run"):
-            x = np.array([0.0, 1.0])
-            nan = np.full(2, np.nan)
-            self.h_plot = gui.add_uplot(
-                (x,) + (nan,) * len(plot.VELOCITY_SERIES),
-                ({"label": "s [m]"},) + plot.VELOCITY_SERIES,
-                title="velocity over arc length",
-                scales={"x": {"time": False}, "y": {"auto": True}},
-                axes=({"label": "s [m]"}, {"label": "v [m/s]"}),
-                legend=plot.CHART_LEGEND,
-                cursor=plot.CHART_CURSOR,
-                aspect=1.3,
+            self.h_plot = _chart(
+                gui, plot.VELOCITY_SERIES, "velocity over arc length", "s [m]", "v [m/s]"
             )
             self.h_plot_note = gui.add_markdown(
                 "solid: current · dashed: previous setting · dotted: baseline (occlusion "
@@ -171,15 +177,8 @@ class Panel:
             )
             self.h_metric = gui.add_dropdown("Metric", NAMES, initial_value="risk")
             self.h_metric.on_update(lambda _: page.refresh())
-            self.h_metric_plot = gui.add_uplot(
-                (x,) + (nan,) * len(plot.METRIC_SERIES),
-                ({"label": "step"},) + plot.METRIC_SERIES,
-                title="chosen trajectory's metric per step",
-                scales={"x": {"time": False}, "y": {"auto": True}},
-                axes=({"label": "step"}, {"label": "value"}),
-                legend=plot.CHART_LEGEND,
-                cursor=plot.CHART_CURSOR,
-                aspect=1.3,
+            self.h_metric_plot = _chart(
+                gui, plot.METRIC_SERIES, "chosen trajectory's metric per step", "step", "value"
             )
             self.h_metric_note = gui.add_markdown(
                 "red dashes: the limit (when enabled); gaps: no conflict (∞) or not "

@@ -117,15 +117,6 @@ def type_into(tab, label: str, value: str, confirm: str = "Enter") -> None:
         box.press(confirm)
 
 
-def until(cond, seconds: float = 15.0) -> bool:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.1)
-    return bool(cond())
-
-
 def check(tab, label: str) -> None:
     """Tick the checkbox labelled `label` (a click event sent to it: the panel re-lays
     itself out while runs stream in, and a pointer click waits for it to stand still)."""

@@ -204,7 +204,8 @@ def ego_xy(page: Page) -> np.ndarray:
     return np.asarray(h.batched_positions)[0, :2].copy()
 
 
-def wait_for(cond, seconds: float = 15.0) -> bool:
+def until(cond, seconds: float = 15.0) -> bool:
+    """Poll cond() until it holds or `seconds` pass; its last answer."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         if cond():

@@ -21,9 +21,8 @@ from browserkit import (
     shown_valid_count,
     stable_canvas,
     type_into,
-    until,
 )
-from inspectkit import critical_step
+from inspectkit import critical_step, until
 
 from occluscope.app.inspector.text import parse_number
 
