@@ -84,7 +84,8 @@ def event_strip_html(events, n_frames: int, step: int) -> str:
         for k, c in EVENT_COLORS.items()
     )
     return (
-        '<div style="padding:2px 12px 0 12px">'
+        # under the slider's track: after its label (7.25em) and before its number box
+        '<div style="padding:2px calc(3rem + 22px) 0 calc(7.25em + 12px)">'
         '<div style="position:relative;height:14px;background:#d9d9d9;border-radius:2px">'
         f"{ticks}{now}</div>"
         f'<div style="font-size:11px;color:#555;line-height:16px">events: {key}</div></div>'
