@@ -110,6 +110,7 @@ def summary(run: Run, scenario: str | None = None, *, steps: bool = True) -> dic
         "collision_with": run.collision_with,
         "collision_kind": run.collision_kind,
         "dropped_obstacles": list(run.dropped_obstacles),
+        "notes": list(run.notes),
         "goal_reached": run.goal_reached,
         "min_velocity": _num(run.min_velocity),
         "time_to_goal": _num(run.time_to_goal),

@@ -31,7 +31,7 @@ from .goal import GoalTarget, goal_reached_between
 from .metrics import MetricTable
 from .observe import Observation, Observer, OcclusionConfig
 from .planner import Decision, Reasons
-from .route import LaneOffsets, ReferencePath, reference_path_for
+from .route import LaneOffsets, ReferencePath, RouteWarning, reference_path_for
 from .sensor import BoundaryView, Shadows, Visibility
 from .shapes import rectangle
 from .spawn import Intention, SpawnPoints
@@ -137,7 +137,8 @@ class Frame:
 @dataclass(frozen=True)
 class Run:
     """A finished (or stopped) closed-loop run. world: the world as simulated (without
-    the dropped obstacles, which overlapped the ego at the start)."""
+    the dropped obstacles, which overlapped the ego at the start); notes: one line each on
+    what was left out or replaced to run the scenario (also issued as warnings)."""
 
     world: World
     config: SimConfig
@@ -150,6 +151,7 @@ class Run:
     final_ego: EgoState | None = None
     dropped_obstacles: tuple[int, ...] = ()
     collision_kind: str | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def goal_reached(self) -> bool:
@@ -345,8 +347,16 @@ def simulate(
     `should_stop` is polled each step (a stopped run ends with outcome time_limit);
     `planner` replaces occluscope's own planner (see `StepPlanner`)."""
     cfg = cfg or SimConfig()
-    world, dropped = start_world(world, cfg)
-    route, ref = prepare(world, cfg)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SimulationWarning)
+        warnings.simplefilter("always", RouteWarning)
+        world, dropped = start_world(world, cfg)
+        route, ref = prepare(world, cfg)
+    notes = []
+    for w in caught:  # told once, and kept on the run for the views that cannot show warnings
+        if issubclass(w.category, SimulationWarning | RouteWarning):
+            notes.append(" ".join(str(w.message).split()))
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     frames: list[Frame] = []
     it = steps(world, cfg, route, ref, planner)
     outcome, coll_step, coll_with, final, kind = "time_limit", None, None, None, None
@@ -372,6 +382,7 @@ def simulate(
         final,
         dropped,
         kind,
+        tuple(notes),
     )
 
 

@@ -183,6 +183,8 @@ def status_text(v: View) -> str:
         )
     if v.error and not v.failed:
         lines.append(f"**Error:** {v.error}")
+    for note in getattr(v.shown, "notes", ()) or ():
+        lines.append(f"**Note:** {note}")
     if v.setting.notice:
         lines.append(f"**Input corrected:** {v.setting.notice}")
     return "  \n".join(lines)

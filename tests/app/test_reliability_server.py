@@ -406,7 +406,8 @@ def test_scene_names_come_from_the_catalog_only(insp, scenario_dir):
 
 def test_broken_files_in_the_scenario_folder_show_errors(tmp_path, capfd):
     """A truncated file and one whose goal cannot be reached, offered from the folder:
-    picking them shows the error in the page, picking a good one afterwards works."""
+    picking them shows the error (or the note) in the page, picking a good one afterwards
+    works."""
 
     d = tmp_path / "dir"
     d.mkdir()
@@ -425,7 +426,8 @@ def test_broken_files_in_the_scenario_folder_show_errors(tmp_path, capfd):
         assert "truncated.xml: truncated or malformed XML" in page.panel.h_status.content
         page.panel.h_scenario.value = "noway"
         assert insp.wait_idle(30)
-        assert "Run failed" in page.panel.h_status.content
+        # an unreachable goal: the run drives straight ahead and the page says why
+        assert "**Note:**" in page.panel.h_status.content
         assert "goal cannot be reached" in page.panel.h_status.content
         page.panel.h_scenario.value = "good"
         assert_converged(insp, page, "good", dict(INITIAL_LIMITS))

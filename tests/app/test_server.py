@@ -325,7 +325,7 @@ def test_limit_controls_log_sliders_disabled_when_off_and_reset(insp, page):
 
 
 def test_a_scenario_that_fails_to_load_clears_the_scene(tmp_path):
-    """From a drawn scenario to a file whose obstacle trajectory has a gap: the scene is
+    """From a drawn scenario to a file with an obstacle of negative width: the scene is
     emptied (nothing of the previous scenario stays) and the page says what failed."""
     import re as _re
 
@@ -334,17 +334,16 @@ def test_a_scenario_that_fails_to_load_clears_the_scene(tmp_path):
 
     write_world(build("left-turn-cyclist"), tmp_path / "good.xml")
     xml = (tmp_path / "good.xml").read_text()
-    # drop the third state of the first trajectory: its time steps then have a gap
-    states = [m.start() for m in _re.finditer(r"<state>", xml[xml.index("<trajectory>") :])]
-    base = xml.index("<trajectory>")
-    a, b = base + states[2], base + states[3]
-    (tmp_path / "gap.xml").write_text(xml[:a] + xml[b:])
+    # the first obstacle's width negative
+    obst = xml.index("<dynamicObstacle")
+    m = _re.compile(r"<width>[^<]*</width>").search(xml, obst)
+    (tmp_path / "gap.xml").write_text(xml[: m.start()] + "<width>-1.8</width>" + xml[m.end() :])
     with serving("good", tmp_path, max_time=1.0) as insp, headless(insp) as page:
         assert "ego/body" in page.scene.sink.names and "road/lanelets" in page.scene.sink.names
         page.panel.h_scenario.value = "gap"
         assert insp.wait_idle(60)
         status = page.panel.h_status.content
-        assert "gap" in status and "Error" in status, status
+        assert "gap" in status and "Error" in status and "negative size" in status, status
         assert "Traceback" not in status and "Error:** ValueError" not in status
         assert page.scene.sink.names == set(), page.scene.sink.names
         assert page.panel.h_valid.content == "Valid trajectories: -"
