@@ -94,9 +94,14 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="baseline plus threshold settings, in parallel, as a table")
     s.add_argument(
         "scenario",
-        nargs="+",
+        nargs="*",
         metavar="SCENARIO_OR_DIR",
         help="bundled names, CommonRoad files, or folders (every *.xml in them)",
+    )
+    s.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's table: its settings on its scenarios 1 and 4, printed beside its numbers",
     )
     s.add_argument(
         "--threshold",

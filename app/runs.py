@@ -153,6 +153,63 @@ def expand_scenarios(items: list[str], scenario_dir: str | None = None) -> list[
     return list(dict.fromkeys(out))
 
 
+# The paper's table "Evaluation of scenarios 1 and 4": (scenario, limits, min velocity in
+# m/s, collision). Scenario 1 is left-turn-cyclist, scenario 4 parked-cars-pedestrian.
+PAPER_ROWS: tuple[tuple[str, dict[str, float], float, bool], ...] = (
+    ("left-turn-cyclist", {}, 4.396, True),
+    ("left-turn-cyclist", {"btn": 0.1}, 3.053, False),
+    ("left-turn-cyclist", {"btn": 0.2}, 2.225, True),
+    ("left-turn-cyclist", {"dce": 1.0}, 4.133, True),
+    ("left-turn-cyclist", {"dce": 2.0}, 3.588, False),
+    ("parked-cars-pedestrian", {}, 4.874, True),
+    ("parked-cars-pedestrian", {"btn": 0.3}, 3.019, True),
+    ("parked-cars-pedestrian", {"btn": 0.2}, 1.576, False),
+    ("parked-cars-pedestrian", {"harm": 0.2}, 3.757, True),
+    ("parked-cars-pedestrian", {"harm": 0.1}, 0.743, False),
+)
+
+
+def paper_settings(scenarios: list[str], items: list[str] | None) -> list[Setting]:
+    """The runs of the paper's table (of the named scenarios, default both)."""
+    if items:
+        raise UserError("--paper runs the paper's own settings: leave out -t")
+    known = list(dict.fromkeys(r[0] for r in PAPER_ROWS))
+    wanted = scenarios or known
+    unknown = [sc for sc in wanted if sc not in known]
+    if unknown:
+        raise UserError(
+            f"--paper: the paper's table has no {', '.join(map(repr, unknown))}; "
+            f"its scenarios are {', '.join(known)}"
+        )
+    return [Setting(sc, dict(lim)) for sc, lim, _, _ in PAPER_ROWS if sc in wanted]
+
+
+def format_paper(rows: list[dict]) -> str:
+    """The paper's table beside this run's: min velocity and collision, and whether the
+    collision column agrees."""
+    by = {(r["scenario"], r["setting"]): r for r in rows}
+    head = ("scenario", "setting", "min v paper", "min v here", "collision paper", "here", "same")
+    body = []
+    for sc, lim, v_paper, c_paper in PAPER_ROWS:
+        label = Setting(sc, dict(lim)).label
+        r = by.get((sc, label))
+        if r is None:
+            continue
+        paper_c = "yes" if c_paper else "no"
+        if "error" in r:
+            body.append((sc, label, f"{v_paper:.3f}", "error", paper_c, "-", "-"))
+            continue
+        here = bool(r["collision"])
+        same = "yes" if here == c_paper else "NO"
+        v_here = f"{r['min_velocity']:.3f}"
+        body.append((sc, label, f"{v_paper:.3f}", v_here, paper_c, "yes" if here else "no", same))
+    lines = ["The paper's table (Moller et al. 2024, scenarios 1 and 4) beside this run:"]
+    lines += columns(head, body)
+    agree = sum(b[-1] == "yes" for b in body)
+    lines.append(f"collision column agrees in {agree} of {len(body)} rows")
+    return "\n".join(lines)
+
+
 def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Setting]:
     """The baseline plus one run per threshold value, for every scenario."""
     per_metric: list[tuple[str, float]] = []
@@ -237,6 +294,17 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def columns(head: tuple[str, ...], body: list[tuple[str, ...]]) -> list[str]:
+    """A plain-text table: the header, a rule and the rows, each column as wide as needed."""
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
+    ]
+    fmt = "  ".join(f"{{:{w}}}" for w in widths)
+    return [fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [
+        fmt.format(*b) for b in body
+    ]
+
+
 def _short(scenario: str) -> str:
     """A file's stem, a bundled name as it is."""
     return Path(scenario).stem if scenario.endswith(".xml") else scenario
@@ -273,12 +341,7 @@ def format_table(rows: list[dict]) -> str:
                 f"{ttg:.1f}" if isinstance(ttg, (int, float)) else "-",
             )
         )
-    widths = [
-        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
-    ]
-    fmt = "  ".join(f"{{:{w}}}" for w in widths)
-    lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
-    lines += [fmt.format(*b) for b in body]
+    lines = columns(head, body)
     errors = [r for r in rows if "error" in r]
     if errors:
         lines.append("")
@@ -331,8 +394,13 @@ def format_summary(summary: dict) -> str:
 
 def cmd_sweep(args) -> int:
     scenario_folder(args.scenario_dir)
-    names = expand_scenarios(args.scenario, args.scenario_dir)
-    settings = sweep_settings(names, args.threshold)
+    if args.paper:
+        settings = paper_settings(args.scenario, args.threshold)
+    else:
+        if not args.scenario:
+            raise UserError("sweep: name at least one scenario, file or folder (or --paper)")
+        names = expand_scenarios(args.scenario, args.scenario_dir)
+        settings = sweep_settings(names, args.threshold)
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
     if args.recordings:
         rd = Path(args.recordings)
@@ -375,7 +443,7 @@ def cmd_sweep(args) -> int:
     print(format_table(done))
     summary = summarize(done)
     print()
-    print(format_summary(summary))
+    print(format_paper(done) if args.paper else format_summary(summary))
     if json_path:
         atomic_write_text(json_path, json.dumps({"runs": done, "summary": summary}, indent=1))
         print(f"json: {json_path}")

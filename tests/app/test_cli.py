@@ -195,3 +195,25 @@ def test_sweep_of_a_folder_summarizes_outcomes(tmp_path: Path) -> None:
     empty.mkdir()
     r = cli("sweep", str(empty))
     assert r.returncode == 2 and "holds no CommonRoad *.xml files" in r.stderr
+
+
+def test_sweep_paper_prints_the_papers_table_beside_this_run(tmp_path: Path) -> None:
+    out = tmp_path / "paper.json"
+    r = cli(
+        "sweep", "--paper", "left-turn-cyclist", "--max-time", "0.5", "-j", "2", "--json", str(out)
+    )
+    assert r.returncode == 0, r.stderr
+    assert "The paper's table" in r.stdout and "collision column agrees in" in r.stdout
+    rows = [ln for ln in r.stdout.splitlines() if ln.startswith("left-turn-cyclist ")]
+    # the run table and the paper table: five settings each (baseline, btn 0.1/0.2, dce 1/2)
+    assert len(rows) == 10 and any("3.053" in ln for ln in rows)
+    assert {x["setting"] for x in json.loads(out.read_text())["runs"]} == {
+        "baseline",
+        "btn=0.1",
+        "btn=0.2",
+        "dce=1",
+        "dce=2",
+    }
+    bad = cli("sweep", "--paper", "right-turn-pedestrian")
+    assert bad.returncode == 2 and "has no 'right-turn-pedestrian'" in bad.stderr
+    assert cli("sweep", "--paper", "-t", "risk=1").returncode == 2
