@@ -103,11 +103,14 @@ class ConflictZones:
             out[m[hit]] = True
         return out
 
-    def area(self) -> BaseGeometry:
-        """The zones as one polygon (for drawing)."""
-        if self.n == 0:
+    def area(self, phantom: bool | None = None) -> BaseGeometry:
+        """The zones as one polygon (for drawing): all of them, or only the phantoms'
+        (phantom=True) or only the detected obstacles' (phantom=False)."""
+        sel = np.ones(self.n, bool) if phantom is None else self.phantom == phantom
+        if not sel.any():
             return EMPTY
-        rects = rectangles(self.x, self.y, self.heading, self.length, self.width)
+        i = np.flatnonzero(sel)
+        rects = rectangles(self.x[i], self.y[i], self.heading[i], self.length[i], self.width[i])
         return shapely.union_all(rects)
 
 

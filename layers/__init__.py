@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from .conflict_zones import conflict_drawables
 from .drawables import Drawable, Labels
 from .ego import ego_drawables
 from .labels import layout
@@ -24,6 +25,7 @@ from .visibility import visibility_drawables
 LAYERS: tuple[str, ...] = (
     "road",
     "visibility",
+    "conflict_zones",
     "spawn_points",
     "phantoms",
     "trajectories",
@@ -53,6 +55,7 @@ def frame_drawables(frame: Any, config: Any = None) -> dict[str, list[Drawable]]
     fov = getattr(sensor, "fov", 360.0)
     layers = {
         "visibility": visibility_drawables(frame.visibility, radius, fov),
+        "conflict_zones": conflict_drawables(getattr(frame, "zones", None)),
         "spawn_points": spawn_drawables(frame.spawn),
         "phantoms": phantom_drawables(frame.predictions),
         "trajectories": trajectory_drawables(

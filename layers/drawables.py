@@ -40,6 +40,7 @@ CHOSEN = hex_color("000000")
 GOAL = hex_color("A2AD00")
 PICKED = hex_color("FFD400")  # the candidate picked in the inspector
 COLLISION = hex_color("FF00FF")  # magenta: the collision disc, used for nothing else
+CONFLICT = hex_color("8C2D19")  # dark brick: conflict zones, where the ego must not stand
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ def from_scale(name: str, pos: float) -> float:
 LAYER_LABELS = {
     "road": "Road",
     "visibility": "Visible / occluded area",
+    "conflict_zones": "Conflict zones (do not stop here)",
     "spawn_points": "Spawn points",
     "phantoms": "Phantom agents",
     "trajectories": "Candidate trajectories",

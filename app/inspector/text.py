@@ -30,6 +30,7 @@ def legend_items() -> list[tuple[tuple[float, float, float], str]]:
         (d.VISIBLE, "visible area"),
         (d.OCCLUDED_OBSTACLE, "occluded by obstacles"),
         (d.OCCLUDED_BOUNDARY, "occluded by road boundaries"),
+        (d.CONFLICT, "conflict zone: a road user's predicted path, the ego must not stop there"),
         (d.EGO, "ego and its reference path"),
         (d.COLLISION, "collision (disc where the ego hits a road user)"),
         (d.OBSTACLE, "detected obstacle"),

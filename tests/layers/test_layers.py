@@ -36,6 +36,7 @@ def test_layer_names_and_order():
     assert LAYERS == (
         "road",
         "visibility",
+        "conflict_zones",
         "spawn_points",
         "phantoms",
         "trajectories",
@@ -204,3 +205,21 @@ def test_viser_sink_nodes(run):
         assert pose == camera_pose(run.world.road.bounds)
     finally:
         server.stop()
+
+
+def test_conflict_zones_layer(run):
+    """Where the ego must not come to rest: the known road users' predicted footprints and
+    the phantoms', as two polygons of the layer."""
+    f = next(f for f in run.frames if f.zones is not None and f.zones.n)
+    ds = by_name(frame_drawables(f, run.config)["conflict_zones"])
+    known, phantoms = ds["conflict_zones/known"], ds["conflict_zones/phantoms"]
+    assert known.geometry.area > 0 or phantoms.geometry.area > 0
+    assert known.geometry.area == pytest.approx(f.zones.area(phantom=False).area)
+    # every zone rectangle lies inside the drawn polygons
+    from occluscope.core.shapes import rectangles
+
+    rects = rectangles(f.zones.x, f.zones.y, f.zones.heading, f.zones.length, f.zones.width)
+    drawn = known.geometry.union(phantoms.geometry)
+    assert all(drawn.buffer(1e-6).covers(r) for r in rects)
+    empty = dataclasses.replace(f, zones=None)
+    assert all(d.geometry.is_empty for d in frame_drawables(empty, run.config)["conflict_zones"])
