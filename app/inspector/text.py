@@ -200,8 +200,15 @@ def facts(v: View) -> tuple[str, str]:
     n = frame.candidates.n
     valid_line = f"Valid trajectories: **{int(ok.sum())}** of {n}"
     det = ", ".join(map(str, frame.detected)) or "none"
-    fallback = ("yes (emergency stop)" if frame.emergency else "yes") if frame.fallback else "no"
+    fallback = "no"
+    if frame.fallback:
+        kind = (frame.fallback_kind or "braking").replace("_", " ")
+        fallback = f"yes, {kind}" + (f": {frame.fallback_reason}" if frame.fallback_reason else "")
     phantoms = len(set(frame.predictions.agent.tolist()))
+    placed = "; ".join(
+        f"{p['kind']} ({p['source']}) at ({p['x']:.1f}, {p['y']:.1f})"
+        for p in report_phantoms(frame)
+    )
     hid = ", ".join(map(str, frame.hidden)) or "none"
     rows = [
         f"step **{frame.step}** · t = {frame.time:.1f} s · v = {frame.ego.v:.2f} m/s · "
@@ -216,7 +223,9 @@ def facts(v: View) -> tuple[str, str]:
         f"| fallback | {fallback} |",
         f"| detected | {det} |",
         f"| hidden (ground truth) | {hid} |",
+        f"| intention | {frame.intention.text} |",
         f"| spawn points / phantoms | {frame.spawn.n} / {phantoms} |",
+        f"| phantoms placed | {placed or 'none'} |",
         f"| blind spots | {blind_spots(frame.spawn)} |",
         f"| chosen | #{frame.chosen}, cost {fmt(frame.cost[frame.chosen])} |",
     ]
@@ -232,6 +241,13 @@ def facts(v: View) -> tuple[str, str]:
     if frame.events:
         rows.append("| events | " + "; ".join(e.text for e in frame.events) + " |")
     return valid_line, "\n".join(rows)
+
+
+def report_phantoms(frame) -> list[dict]:
+    """The phantoms of a step as the JSON lists them (kind, source, spawn point)."""
+    from occluscope.core.report import phantoms
+
+    return phantoms(frame)
 
 
 def inspect_text(v: View) -> str:

@@ -154,3 +154,23 @@ def test_a_scenario_opens_on_the_ego_and_the_road_ahead():
     near = SimpleNamespace(area=shapely.box(35, -2, 45, 2), lanelets=())
     world_near = SimpleNamespace(problem=SimpleNamespace(x=0.0, y=0.0, heading=0.0, goal=near))
     assert route_bounds(world_near, ref)[2] == 55.0  # up to the goal's far edge
+
+
+def test_step_tab_says_which_phantoms_the_intention_and_the_fallback():
+    """The Step tab names the phantoms placed (kind, blind spot, where), the ego's
+    intention, and which fallback the planner took and why."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from occluscope.app.inspector import text
+    from occluscope.core.simulation import SimConfig, simulate
+
+    run = simulate(build("left-turn-cyclist"), SimConfig(max_time=3.5))
+    f = next(f for f in run.frames if f.predictions.n)
+    _, table = text.facts(SimpleNamespace(frame=f))
+    assert "| phantoms placed | bicycle (moving) at (" in table
+    assert f"| intention | {f.intention.text} |" in table and "| fallback | no |" in table
+    fb = dataclasses.replace(
+        f, fallback=True, fallback_kind="least_violation", fallback_reason="why"
+    )
+    assert "| fallback | yes, least violation: why |" in text.facts(SimpleNamespace(frame=fb))[1]
