@@ -120,7 +120,13 @@ class SpawnConfig:
     Behind static obstacles: static_range: m, static obstacles farther than this (centre
     distance) are ignored; static_gap: m of clearance between an obstacle's far end and
     the pedestrian placed behind it (the perpendicular line runs through the pedestrian's
-    centre); lateral_reach: m either side of the path the perpendicular lines extend.
+    centre); lateral_reach: m either side of the path the perpendicular lines extend;
+    static_ahead: m, a blind spot counts only that far or farther ahead of the ego's
+    centre along the path (half the ego's length: one beside the ego is one it is already
+    passing, and stopping cannot keep it away from it); static_hidden: the pedestrian must
+    fit wholly in the occluded area, hide_margin m clear of the visible area (the detection
+    rule sees a road user once any part of it is within that margin): a blind spot that
+    cannot hold a whole pedestrian out of sight holds none.
 
     Behind a turn (only when turning): the first hidden point of the path within the
     look-ahead, none if it lies less than turn_min_ahead m ahead of the ego; the
@@ -153,6 +159,9 @@ class SpawnConfig:
     static_range: float = 30.0
     static_gap: float = 0.5
     lateral_reach: float = 8.0
+    static_ahead: float = 2.25
+    static_hidden: bool = True
+    hide_margin: float = 0.01
     turn_min_ahead: float = 3.0
     turn_lateral: tuple[float, float] = (4.0, -1.0)
     turn_clearance: float = 0.5
@@ -186,6 +195,8 @@ class SpawnConfig:
         for name in (
             "look_ahead_time",
             "static_gap",
+            "static_ahead",
+            "hide_margin",
             "turn_min_ahead",
             "dynamic_min_ahead",
             "relevant_upstream",
@@ -466,7 +477,7 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
         cs, cd = cs_all[owner == k], cd_all[owner == k]
         # The pedestrian faces across the path: along it, it is `width` wide.
         s_far = float(cs.max()) + cfg.static_gap + ped.width / 2
-        if s_far <= ego_s or s_far > ref.length:
+        if s_far <= ego_s + cfg.static_ahead or s_far > ref.length:
             continue
         side = 1.0 if float(np.mean(cd)) >= 0 else -1.0
         dd = np.linspace(0.0, side * cfg.lateral_reach, 2)
@@ -475,22 +486,22 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
         if hidden.is_empty:
             continue
         segs = [g for g in shapely.get_parts(hidden) if g.geom_type == "LineString"]
+        _, _, h_path, _, _ = ref.sample(np.array(s_far))
+        heading = float(h_path) - side * np.pi / 2  # walking towards the path
         best = None
         for g in segs:
             if g.length < ped.width:
                 continue  # too narrow to hide a pedestrian
             pts = np.asarray(g.coords)
             _, pd, _ = ref.to_frenet(pts)
-            j = int(np.argmin(np.abs(pd)))
-            # Step half a pedestrian into the hidden part, so the phantom is hidden.
-            d_sp = pd[j] + side * ped.width / 2
-            if best is None or abs(d_sp) < abs(best):
+            d_sp = _hidden_spot(
+                ref, s_far, pd, side, heading, ped, occluded, cfg
+            )  # nearest to the path where a whole pedestrian stays out of sight
+            if d_sp is not None and (best is None or abs(d_sp) < abs(best)):
                 best = d_sp
         if best is None:
             continue
         x, y = ref.to_cartesian(np.array(s_far), np.array(best))
-        _, _, h_path, _, _ = ref.sample(np.array(s_far))
-        heading = float(h_path) - side * np.pi / 2  # walking towards the path
         fp = _footprint(float(x), float(y), heading, ped)
         if not _clear_of(fp, road, blockers, (float(x), float(y))):
             continue
@@ -500,6 +511,26 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
         if len(out) >= cfg.max_static:
             break
     return out
+
+
+def _hidden_spot(ref, s_far, pd, side, heading, ped, occluded, cfg) -> float | None:
+    """Lateral offset d of the pedestrian on a hidden piece of the line at s_far (its
+    offsets pd): half a pedestrian into it from the end nearer the path, or, with
+    static_hidden, the first position from there on (steps of 5 cm) where its whole
+    footprint lies in the occluded area hide_margin clear of the visible area; None if
+    there is none."""
+    near, far = (pd.min(), pd.max()) if side > 0 else (pd.max(), pd.min())
+    first = near + side * ped.width / 2
+    if not cfg.static_hidden:
+        return float(first)
+    d = np.arange(abs(first - near), abs(far - near) + 1e-9, 0.05) * side + near
+    if d.size == 0:
+        return None
+    xy = ref.to_cartesian(np.full(d.shape, s_far), d)
+    corners = rect_corners(xy[:, 0], xy[:, 1], np.full(d.shape, heading), ped.length, ped.width)
+    fps = shapely.buffer(shapely.polygons(corners), cfg.hide_margin, join_style="mitre")
+    inside = np.flatnonzero(shapely.contains(occluded, fps))
+    return float(d[inside[0]]) if inside.size else None
 
 
 def _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, blockers, cfg, ped):

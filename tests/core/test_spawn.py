@@ -177,6 +177,41 @@ def test_no_static_spawn_behind_the_ego(street) -> None:
     assert of_kind(sp, SpawnKind.STATIC).size == 0
 
 
+def test_no_static_spawn_beside_the_ego(street) -> None:
+    """A blind spot beside the ego is one it is already passing: the parked car's far end
+    at x = 22.25 puts the pedestrian at s = 23 (gap 0.5), 2 m ahead of an ego at x = 21,
+    less than half the ego's length (2.25 m); from x = 19 it is 4 m ahead."""
+    sp, _ = spawn(street, ego=(21.0, 0.0))
+    assert of_kind(sp, SpawnKind.STATIC).size == 0
+    sp, _ = spawn(street, ego=(19.0, 0.0))
+    assert of_kind(sp, SpawnKind.STATIC).size == 1
+    sp, _ = spawn(street, ego=(21.0, 0.0), cfg=SpawnConfig(static_ahead=0.0))
+    assert of_kind(sp, SpawnKind.STATIC).size == 1
+
+
+def test_a_blind_spot_too_small_for_a_whole_pedestrian_holds_none(street) -> None:
+    """The detection rule sees a road user once any part of it is within 1 cm of the
+    visible area, so a phantom must fit wholly out of sight. A hidden pocket 1 m deep
+    across the path but only 0.4 m along it is crossed by the line at s = 30 over 1 m,
+    yet cannot hold a pedestrian that is 0.5 m wide along the path."""
+    from occluscope.core.spawn import DEFAULT_AGENTS, _hidden_spot
+
+    ped = DEFAULT_AGENTS[AgentType.PEDESTRIAN]
+    ref = street.ref
+    pd = np.array([-2.0, -3.0])  # the hidden piece of the line, nearer end first
+    pocket = shapely.box(29.8, -3.0, 30.2, -2.0)
+    roomy = shapely.box(29.0, -3.0, 31.0, -2.0)
+    cfg = SpawnConfig()
+    assert _hidden_spot(ref, 30.0, pd, -1.0, np.pi / 2, ped, pocket, cfg) is None
+    d = _hidden_spot(ref, 30.0, pd, -1.0, np.pi / 2, ped, roomy, cfg)
+    # the first offset (from half a pedestrian in) where all of it is 1 cm inside
+    assert d == pytest.approx(-2.25, abs=1e-9)
+    loose = _hidden_spot(
+        ref, 30.0, pd, -1.0, np.pi / 2, ped, pocket, SpawnConfig(static_hidden=False)
+    )
+    assert loose == pytest.approx(-2.25)
+
+
 # --------------------------------------------------------------------------- turn
 
 
