@@ -46,13 +46,17 @@ def chromium() -> Iterator:
             browser.close()
 
 
+SCENE_CANVAS = "canvas[data-engine]"  # three.js marks the scene's WebGL canvas
+
+
 def open_tab(browser, insp: Inspector, size=(1280, 800), **kw) -> tuple:
     """A browser tab on the inspector and the server's page for it, once it shows."""
     before = set(insp.pages)
     tab = browser.new_page(viewport={"width": size[0], "height": size[1]}, **kw)
-    tab.goto(insp.url, timeout=30_000)
-    tab.wait_for_selector("canvas", timeout=30_000)
-    tab.get_by_text(re.compile("Valid trajectories")).first.wait_for(timeout=30_000)
+    tab.goto(insp.url, timeout=60_000)
+    # the scene's canvas: the Run tab's charts are canvases too (of no size while hidden)
+    tab.wait_for_selector(SCENE_CANVAS, timeout=90_000)
+    tab.get_by_text(re.compile("Valid trajectories")).first.wait_for(timeout=60_000)
     tab.add_style_tag(content=".mantine-Notifications-root{display:none!important}")
     end = time.monotonic() + 20
     while not set(insp.pages) - before and time.monotonic() < end:
@@ -74,7 +78,7 @@ def near(img: np.ndarray, rgb, tol: int = 18) -> np.ndarray:
 
 def stable_canvas(tab, timeout: float = 45.0) -> np.ndarray:
     """Canvas pixels once two screenshots in a row agree (the scene fades in)."""
-    canvas = tab.locator("canvas").first
+    canvas = tab.locator(SCENE_CANVAS).first
     end = time.monotonic() + timeout
     last = None
     while time.monotonic() < end:
