@@ -18,7 +18,7 @@ import numpy as np
 import shapely
 
 from occluscope.core import roads
-from occluscope.core.types import AgentType
+from occluscope.core.types import AgentType, EgoParams
 from occluscope.core.world import Goal, Obstacle, PlanningProblem, RoadMap, World
 
 from . import DIR
@@ -28,31 +28,45 @@ BIKE = 1.8  # bicycle lane width
 BOX = 5.25  # half size of the intersection box: right turns of 3.5 m, left turns of 7 m
 ARM = 60.0
 DT = 0.1
+EGO = EgoParams()  # the ego the scenarios are laid out for (its length, width, braking)
 
 
 # ---------------------------------------------------------------------------------------
 # Road networks
 
 
-def intersection(filter_lane: bool = False) -> RoadMap:
-    """A four-way intersection at the origin, one lane per direction on each arm.
+def intersection(
+    filter_lane: bool = False,
+    lane: float = LANE,
+    box: float = BOX,
+    bike_lane: bool = True,
+    speed_limit: float | None = None,
+) -> RoadMap:
+    """A four-way intersection at the origin, one lane of width `lane` per direction on each
+    arm, the box 2 x `box` square (right turns of radius box - lane / 2, left turns of
+    box + lane / 2), every lanelet with `speed_limit` (m/s; None: none).
 
     Ids: arms 1 (south, northbound in), 2 (south, southbound out), 3 (north, northbound
     out), 4 (north, southbound in), 5 (east, eastbound out), 6 (east, westbound in),
     7 (west, eastbound in), 8 (west, westbound out); connectors 11..22 inside the box;
     a southbound bicycle lane 31 (north arm), 32 (box), 33 (south arm) beside 4/14/2.
     """
+    LANE, BOX = lane, box  # the module's names stand for this network's sizes here
     h = LANE / 2
     e, n, w, s = 0.0, np.pi / 2, np.pi, -np.pi / 2
     L: dict[int, object] = {}
-    L[1] = roads.make_lanelet(1, roads.straight((h, -BOX - ARM), n, ARM), LANE)
-    L[2] = roads.make_lanelet(2, roads.straight((-h, -BOX), s, ARM), LANE)
-    L[3] = roads.make_lanelet(3, roads.straight((h, BOX), n, ARM), LANE)
-    L[4] = roads.make_lanelet(4, roads.straight((-h, BOX + ARM), s, ARM), LANE)
-    L[5] = roads.make_lanelet(5, roads.straight((BOX, -h), e, ARM), LANE)
-    L[6] = roads.make_lanelet(6, roads.straight((BOX + ARM, h), w, ARM), LANE)
-    L[7] = roads.make_lanelet(7, roads.straight((-BOX - ARM, -h), e, ARM), LANE)
-    L[8] = roads.make_lanelet(8, roads.straight((-BOX, h), w, ARM), LANE)
+
+    def make(lid, center, width, types=("urban",)):
+        return roads.make_lanelet(lid, center, width, types=types, speed_limit=speed_limit)
+
+    L[1] = make(1, roads.straight((h, -BOX - ARM), n, ARM), LANE)
+    L[2] = make(2, roads.straight((-h, -BOX), s, ARM), LANE)
+    L[3] = make(3, roads.straight((h, BOX), n, ARM), LANE)
+    L[4] = make(4, roads.straight((-h, BOX + ARM), s, ARM), LANE)
+    L[5] = make(5, roads.straight((BOX, -h), e, ARM), LANE)
+    L[6] = make(6, roads.straight((BOX + ARM, h), w, ARM), LANE)
+    L[7] = make(7, roads.straight((-BOX - ARM, -h), e, ARM), LANE)
+    L[8] = make(8, roads.straight((-BOX, h), w, ARM), LANE)
     small, big = BOX - h, BOX + h
     conn = {
         # from south (heading north at (h, -BOX))
@@ -74,19 +88,21 @@ def intersection(filter_lane: bool = False) -> RoadMap:
     }
     links = []
     for cid, ((a, b), c) in conn.items():
-        L[cid] = roads.make_lanelet(cid, c, LANE, types=("urban", "intersection"))
+        L[cid] = make(cid, c, LANE, types=("urban", "intersection"))
         links += [(a, cid), (cid, b)]
-    # A southbound bicycle lane on the right of the north arm's and south arm's
-    # southbound lanes, straight through the box.
-    xb = -LANE - BIKE / 2
-    L[31] = roads.make_lanelet(
-        31, roads.straight((xb, BOX + ARM), s, ARM), BIKE, types=("bicycleLane",)
-    )
-    L[32] = roads.make_lanelet(
-        32, roads.straight((xb, BOX), s, 2 * BOX, 0.5), BIKE, types=("bicycleLane", "intersection")
-    )
-    L[33] = roads.make_lanelet(33, roads.straight((xb, -BOX), s, ARM), BIKE, types=("bicycleLane",))
-    links += [(31, 32), (32, 33)]
+    if bike_lane:
+        # A southbound bicycle lane on the right of the north arm's and south arm's
+        # southbound lanes, straight through the box.
+        xb = -LANE - BIKE / 2
+        L[31] = make(31, roads.straight((xb, BOX + ARM), s, ARM), BIKE, types=("bicycleLane",))
+        L[32] = make(
+            32,
+            roads.straight((xb, BOX), s, 2 * BOX, 0.5),
+            BIKE,
+            types=("bicycleLane", "intersection"),
+        )
+        L[33] = make(33, roads.straight((xb, -BOX), s, ARM), BIKE, types=("bicycleLane",))
+        links += [(31, 32), (32, 33)]
     if filter_lane:
         # Eastbound, along the left edge of the west arm's lane and straight on: where
         # cyclists filter past cars queueing at the intersection.
@@ -108,14 +124,30 @@ def intersection(filter_lane: bool = False) -> RoadMap:
     return roads.road_map(L)
 
 
+STREET_LANE = 2.5  # a narrow residential street: 5 m between the kerb lines
+STREET_LIMIT = 20 / 3.6  # m/s, its speed limit (a 20 km/h zone)
+BAY = 5.0  # depth of the nose-in parking bays on its right
+BAY_PITCH = 2.5  # one bay: a 1.8 m wide car and a 0.7 m gap to the next
+BAY_GAP = 0.05  # the parked cars' rears stand this far behind the lane edge
+
+
 def parked_street(length: float = 160.0) -> RoadMap:
-    """A straight street along +x: driving lane 1 (eastbound, y = 0), oncoming lane 2
-    (westbound, y = 3.5) and a parking lane 3 on the right (y = -3.0, 2.5 m wide)."""
+    """A narrow straight street along +x: driving lane 1 (eastbound, y = 0), oncoming lane 2
+    (westbound, y = STREET_LANE), both STREET_LANE wide and limited to STREET_LIMIT, and a
+    row of nose-in parking bays 3 on the right (BAY deep, their edge at the lane edge)."""
+    w = STREET_LANE
     L = {
-        1: roads.make_lanelet(1, roads.straight((0.0, 0.0), 0.0, length, 2.0), LANE),
-        2: roads.make_lanelet(2, roads.straight((length, LANE), np.pi, length, 2.0), LANE),
+        1: roads.make_lanelet(
+            1, roads.straight((0.0, 0.0), 0.0, length, 2.0), w, speed_limit=STREET_LIMIT
+        ),
+        2: roads.make_lanelet(
+            2, roads.straight((length, w), np.pi, length, 2.0), w, speed_limit=STREET_LIMIT
+        ),
         3: roads.make_lanelet(
-            3, roads.straight((0.0, -3.0), 0.0, length, 2.0), 2.5, types=("urban", "parking")
+            3,
+            roads.straight((0.0, -(w + BAY) / 2), 0.0, length, 2.0),
+            BAY,
+            types=("urban", "parking"),
         ),
     }
     return roads.road_map(L)
@@ -168,40 +200,76 @@ def parked(oid: int, x: float, y: float, heading: float = 0.0) -> Obstacle:
 
 @dataclass(frozen=True)
 class Spec:
-    """The parameters of one scenario family (times in s, speeds in m/s, distances in m).
+    """The parameters of one scenario (times in s, speeds in m/s, distances in m).
 
-    The hidden road user reaches its conflict point with the ego's route (documented per
-    builder) at `hidden_time`, after waiting `hidden_delay` s at its start, or, with
-    `hidden_start` (m along its line), after waiting there for as long as it takes to
-    arrive on time at `hidden_speed`; the occluder (a vehicle waiting at the
-    intersection) creeps at `occluder_speed`.
+    ego_start: the ego's distance before the intersection box, or its x on the street;
+    ego_speed: its approach speed; duration: the end of the goal's time window;
+    hidden_speed: the hidden road user's speed (that of the phantom standing for it);
+    ego_passes: when the ego's centre passes the hidden road user's path, driving as it does
+    in the clear variant (the baseline drives the same until it first sees the hidden user,
+    so it gets there then in the hidden variant too); shift: the hidden road user's whole
+    motion later by this (0 in the bundled files; the tests shift it both ways to show that
+    the collision does not hinge on a tenth of a second); occluder_speed: how fast the
+    waiting vehicle creeps up to where it waits.
+
+    Every hidden road user is timed by one rule (`hidden_user`): it reaches the line of the
+    ego's near side (where its path meets the side of an ego centred on its path) `lag` s
+    after ego_passes. The ego's body covers its path for about (length + its width) / speed
+    around that moment, and the geometry of its hiding place (documented per builder) lets
+    it come into view only when the ego can no longer stop short of its path: the baseline
+    can neither stop before it nor clear its path before it gets there (the critical
+    occlusion, which tests/scenarios checks at the first detection). lag puts the timing in
+    the middle of that window: it is where, shifting the hidden user's timing, the baseline
+    goes from stopping in time to clearing the path first (each window is wider than
+    +-0.25 s; the tests keep +-0.2 s of it).
     """
 
-    ego_start: float  # distance of the ego before the intersection box / street start
+    ego_start: float
     ego_speed: float
-    duration: float  # goal time window end
+    duration: float
     hidden_speed: float
-    hidden_time: float
-    hidden_delay: float = 0.0
-    hidden_start: float | None = None
+    ego_passes: float
+    lag: float = 0.0
+    shift: float = 0.0
     occluder_speed: float = 0.0
 
+
+STREET_X0 = 10.0  # where the ego starts on the street
+PED_BAY = 8  # the pedestrian walks out beside the ninth parked car
+CAR_XS = 30.0 + BAY_PITCH * np.arange(16)  # the parked cars' centres along the street
+# Right beside the ego's side of that car: in the shadow it casts, as far from the ego as
+# the bay leaves room for (0.05 m from the car, half the pedestrian's 0.5 m width).
+PED_X = float(CAR_XS[PED_BAY]) + 0.9 + 0.05 + 0.25
+
+SIDE_LANE = 2.75  # the right turn's crossroads: two narrow residential streets
+SIDE_LIMIT = 30 / 3.6  # m/s, their speed limit (a 30 km/h zone)
+CROSSING = 1.0  # the pedestrian crosses the street turned into this far behind the corner
+
+TRUCK_IN = 2.0  # the truck waits with its front this far inside the box
+CYCLIST_LEFT = 0.35  # the cyclist beside the truck rides this far left of its lane's centre
 
 SPECS: dict[str, Spec] = {
     # Hidden road users move as fast as the phantoms that stand for them (the paper's
     # cyclist at 5.0 m/s, pedestrian at 1.4 m/s): a faster one is a road user the method
-    # does not claim to cover. Each reaches its conflict point when the ego does, driving
-    # as it does in the clear variant. The pedestrians wait at the kerb (the start of
-    # their line) until they set off.
+    # does not claim to cover. ego_passes of the intersections: the clear variants'
+    # baseline (test_the_clear_baseline_passes_the_hidden_path_when_the_timing_says keeps
+    # these true); on the street the ego cruises at the limit from the start.
     "left-turn-cyclist": Spec(
-        45.0, 7.6, 20.0, hidden_speed=5.0, hidden_time=6.6, occluder_speed=0.4
+        45.0, 7.6, 20.0, hidden_speed=5.0, ego_passes=6.6, lag=0.2, occluder_speed=0.4
     ),
-    "left-turn-truck": Spec(45.0, 7.6, 20.0, hidden_speed=5.0, hidden_time=7.5, occluder_speed=0.5),
+    "left-turn-truck": Spec(
+        45.0, 7.6, 20.0, hidden_speed=5.0, ego_passes=7.3, lag=0.2, occluder_speed=0.5
+    ),
     "right-turn-pedestrian": Spec(
-        45.0, 7.6, 20.0, hidden_speed=1.4, hidden_time=8.4, hidden_start=0.0
+        45.0, SIDE_LIMIT, 20.0, hidden_speed=1.4, ego_passes=7.8, lag=-0.05
     ),
     "parked-cars-pedestrian": Spec(
-        10.0, 8.0, 20.0, hidden_speed=1.4, hidden_time=4.8, hidden_start=0.0
+        STREET_X0,
+        STREET_LIMIT,
+        20.0,
+        hidden_speed=1.4,
+        ego_passes=(PED_X - STREET_X0) / STREET_LIMIT,
+        lag=0.15,
     ),
 }
 
@@ -252,25 +320,53 @@ def waiting(
     return along(line, s_start, speeds)
 
 
-def _arc_length_at(line: np.ndarray, xy: tuple[float, float]) -> float:
+def _arc_length_at(line: np.ndarray, xy) -> float:
     """Arc length of the point of `line` nearest to xy (its projection)."""
     return float(shapely.LineString(line).project(shapely.Point(xy)))
 
 
-def _hidden_user(line, conflict, spec: Spec, k: int, kind, role, length, width) -> Obstacle:
-    """The hidden road user (id 201) on `line`, passing `conflict` at spec.hidden_time."""
-    s_conf = _arc_length_at(line, conflict)
-    delay = spec.hidden_delay
-    if spec.hidden_start is not None:
-        delay = spec.hidden_time - (s_conf - spec.hidden_start) / spec.hidden_speed
-    states = timed(line, s_conf, spec.hidden_time, spec.hidden_speed, delay, k)
+def _heading_at(line: np.ndarray, s: float) -> float:
+    a = shapely.LineString(line)
+    p, q = a.interpolate(max(s - 0.05, 0.0)), a.interpolate(min(s + 0.05, a.length))
+    return float(np.arctan2(q.y - p.y, q.x - p.x))
+
+
+def crossing(ego_line: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Where a road user's `line` crosses the ego's path `ego_line` (the first crossing
+    along `line`): the point, and the arc length there along each line."""
+    a, b = shapely.LineString(ego_line), shapely.LineString(line)
+    pts = shapely.get_coordinates(a.intersection(b))
+    if not len(pts):
+        raise ValueError("the road user's path does not cross the ego's")
+    s_user = [b.project(shapely.Point(p)) for p in pts]
+    p = pts[int(np.argmin(s_user))]
+    return p, float(a.project(shapely.Point(p))), float(min(s_user))
+
+
+def hidden_user(
+    ego_line, line, spec: Spec, k: int, kind, role, length, width, waits: bool
+) -> Obstacle:
+    """The hidden road user (id 201) on `line`: it reaches the line of the ego's near side
+    at spec.ego_passes + spec.shift (see `Spec`). A pedestrian (waits=True) waits at the
+    start of its line until it must set off; a cyclist rides from the start."""
+    _, s_ego, s_user = crossing(ego_line, line)
+    across = _heading_at(line, s_user) - _heading_at(ego_line, s_ego)
+    # Where its path meets the side of an ego centred on its path: half the ego's width
+    # before the crossing, across the angle between the two paths.
+    s_mark = s_user - 0.5 * EGO.width / max(abs(np.sin(across)), 0.2)
+    t_mark = spec.ego_passes + spec.lag + spec.shift
+    speed = spec.hidden_speed
+    delay = t_mark - s_mark / speed if waits else 0.0
+    states = timed(line, s_mark, t_mark, speed, delay, k)
     return mover(201, kind, role, length, width, states)
 
 
 def _from_south(name: str, road: RoadMap, spec: Spec, goal, obstacles) -> World:
-    """A World whose ego approaches the intersection from the south."""
+    """A World whose ego approaches the intersection from the south, on the centre line of
+    the south arm's northbound lane."""
+    x = float(road.lanelets[1].center[0, 0])
     prob = _problem(
-        road, (LANE / 2, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
+        road, (x, -BOX - spec.ego_start), np.pi / 2, spec.ego_speed, goal, spec.duration
     )
     return World(name, "", DT, road, tuple(obstacles), prob)
 
@@ -281,10 +377,12 @@ FILTER_Y = -0.35  # the filter lane's centre line
 
 def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
     """Ego from the south turns left (west). On the crossing road a car creeps towards the
-    intersection from the west (it waits to turn); a cyclist filters past it on its left,
-    hidden from the ego by the car until it clears the car's front, and crosses the ego's
-    turning path (conflict point x = -0.2, y = FILTER_Y). The car's centre is at
-    x = -7.5 at t = 0."""
+    intersection from the west (it waits to turn); a cyclist filters past it on its left
+    and crosses the ego's turning path (at x = -0.25, y = FILTER_Y). The car hides it from
+    the ego until it is past the car's front at the box edge, 4 to 5 m before the crossing:
+    it comes into view as the turning ego reaches the filter lane, too close to stop short
+    of it, and at 5 m/s it is at the ego's side before the ego is across. The car's centre
+    is at x = -7.5 at t = 0."""
     road = intersection(filter_lane=True)
     k = _steps(spec.duration)
     car_line = route_line(road, [7, 20, 5])
@@ -293,72 +391,122 @@ def left_turn_cyclist(spec: Spec, hidden: bool) -> World:
     car = waiting(car_line, s0, spec.occluder_speed, np.inf, 7.5, 6.0, k)
     obstacles = [mover(101, AgentType.CAR, "car", 4.5, 1.8, car)]
     if hidden:
-        # Where the ego's turn (radius BOX + LANE / 2 about (-BOX, -BOX)) crosses the lane.
-        x_conf = -BOX + float(np.sqrt((BOX + LANE / 2) ** 2 - (FILTER_Y + BOX) ** 2))
         line = route_line(road, [34, 35, 36])
         obstacles.append(
-            _hidden_user(line, (x_conf, FILTER_Y), spec, k, AgentType.BICYCLE, "bicycle", 2.0, 0.9)
+            hidden_user(
+                route_line(road, [1, 13, 8]),
+                line,
+                spec,
+                k,
+                AgentType.BICYCLE,
+                "bicycle",
+                2.0,
+                0.9,
+                waits=False,
+            )
         )
     return _from_south("left-turn-cyclist", road, spec, WEST_GOAL, obstacles)
 
 
 def left_turn_truck(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns left (west). An oncoming truck creeps towards the
-    intersection (it waits to turn left and yields to the ego); a cyclist on the bicycle
-    lane beside it rides straight on, hidden from the ego by the truck until it passes
-    the truck's front, and crosses the ego's turning path (conflict point x = -4.4,
-    y = 1.7)."""
+    """Ego from the south turns left (west). An oncoming truck has pulled TRUCK_IN m into
+    the box to turn left and waits there (it yields to the ego, which passes its front
+    corner 0.6 m clear); a cyclist on the bicycle lane beside it rides
+    straight on, on the left of that lane next to the truck (x = -4.4 + CYCLIST_LEFT), and
+    crosses the ego's path at y = 1.65. The truck hides it from the ego until it is about
+    2 m past the truck's front: it comes into view when the turning ego is about to reach
+    the bicycle lane, too close to stop short of it, and at 5 m/s it reaches the ego's side
+    before the ego is across."""
     road = intersection()
     k = _steps(spec.duration)
     line = route_line(road, [4, 14, 2])
-    # Creeps up to the box edge (front 0.15 m short of it), waits, pulls away at t = 10 s.
-    s_front = _arc_length_at(line, (-LANE / 2, BOX + 0.15)) - 4.5
+    # Creeps up to TRUCK_IN m inside the box edge, waits, pulls away at t = 10 s.
+    s_front = _arc_length_at(line, (-LANE / 2, BOX - TRUCK_IN)) - 4.5
     truck = waiting(
         line, s_front - spec.occluder_speed * 3.5, spec.occluder_speed, s_front, 10.0, 6.0, k
     )
     obstacles = [mover(101, AgentType.TRUCK, "truck", 9.0, 2.5, truck)]
     if hidden:
-        line = route_line(road, [31, 32, 33])
         obstacles.append(
-            _hidden_user(
-                line, (-LANE - BIKE / 2, 1.7), spec, k, AgentType.BICYCLE, "bicycle", 2.0, 0.9
+            hidden_user(
+                route_line(road, [1, 13, 8]),
+                route_line(road, [31, 32, 33]) + np.array([CYCLIST_LEFT, 0.0]),
+                spec,
+                k,
+                AgentType.BICYCLE,
+                "bicycle",
+                2.0,
+                0.9,
+                waits=False,
             )
         )
     return _from_south("left-turn-truck", road, spec, WEST_GOAL, obstacles)
 
 
 def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
-    """Ego from the south turns right (east) around the building corner; a pedestrian
-    waits on the sidewalk just past the corner, then crosses the east arm and reaches the
-    ego's lane centre (x = 10.25, y = -1.75) at hidden_time."""
-    road = intersection()
+    """Ego from the south turns right (east) around the building corner of a crossroads of
+    two narrow residential streets (lanes SIDE_LANE wide, 30 km/h). A pedestrian waits on
+    the sidewalk CROSSING m behind the corner, where the buildings hide it (the sensor
+    sees no further than the road), then crosses the east arm. It comes into view when it
+    steps off the kerb, as the ego coming out of the corner at about 4.7 m/s reaches the
+    crossing: too late for the ego to stop short of it, and too soon for the ego's 4.5 m to
+    be past before the pedestrian, 0.6 m from the ego's side, gets there."""
+    lane = SIDE_LANE
+    road = intersection(lane=lane, bike_lane=False, speed_limit=SIDE_LIMIT)
     k = _steps(spec.duration)
     obstacles: list[Obstacle] = []
     if hidden:
-        line = np.array([[BOX + 5.0, -LANE - 1.5], [BOX + 5.0, LANE + 3.0]])
+        x = BOX + CROSSING
+        # Its front 5 cm behind the kerb while it waits (0.3 m long, heading north).
+        line = np.array([[x, -lane - 0.2], [x, lane + 3.0]])
         obstacles.append(
-            _hidden_user(
-                line, (BOX + 5.0, -LANE / 2), spec, k, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5
+            hidden_user(
+                route_line(road, [1, 12, 5]),
+                line,
+                spec,
+                k,
+                AgentType.PEDESTRIAN,
+                "pedestrian",
+                0.3,
+                0.5,
+                waits=True,
             )
         )
-    goal = shapely.box(BOX + 30, -LANE, BOX + 40, 0.0)
+    goal = shapely.box(BOX + 30, -lane, BOX + 40, 0.0)
     return _from_south("right-turn-pedestrian", road, spec, goal, obstacles)
 
 
 def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
-    """A street lined with parked cars on the right; a pedestrian waits in a gap between
-    two of them, then steps out and reaches the ego's lane centre (x = 52.5, y = 0) at
-    hidden_time."""
+    """A narrow street (20 km/h) lined on the right with cars parked nose-in, their rears
+    BAY_GAP behind the lane edge with 0.7 m between two; a pedestrian waits on the
+    sidewalk behind the bays, then walks out between two of them (right beside the nearer
+    one, x = PED_X) and across the street. The nearer car hides it until it is about at
+    the lane edge, 0.4 m from the ego's side: the ego's front is then about at its path,
+    far inside the stopping distance, and its 4.5 m cannot clear the path in the 0.3 s
+    the pedestrian needs to reach it. (Nose-in bays: the cars' short ends line the lane,
+    so the baseline passes them at its lane's own clearance.)"""
     road = parked_street()
     k = _steps(spec.duration)
-    xs = [30.0, 36.0, 42.0, 48.0, 57.0, 63.0, 69.0, 75.0, 81.0]
-    obstacles: list[Obstacle] = [parked(301 + i, x, -3.0) for i, x in enumerate(xs)]
+    y_car = -(STREET_LANE / 2 + BAY_GAP + 2.25)
+    obstacles: list[Obstacle] = [
+        parked(301 + i, float(x), y_car, -np.pi / 2) for i, x in enumerate(CAR_XS)
+    ]
     if hidden:
-        line = np.array([[52.5, -3.5], [52.5, 6.0]])
+        line = np.array([[PED_X, -STREET_LANE / 2 - BAY - 0.5], [PED_X, 1.5 * STREET_LANE + 2.0]])
         obstacles.append(
-            _hidden_user(line, (52.5, 0.0), spec, k, AgentType.PEDESTRIAN, "pedestrian", 0.3, 0.5)
+            hidden_user(
+                route_line(road, [1]),
+                line,
+                spec,
+                k,
+                AgentType.PEDESTRIAN,
+                "pedestrian",
+                0.3,
+                0.5,
+                waits=True,
+            )
         )
-    goal = shapely.box(120.0, -LANE / 2, 130.0, LANE / 2)
+    goal = shapely.box(85.0, -STREET_LANE / 2, 95.0, STREET_LANE / 2)
     prob = _problem(road, (spec.ego_start, 0.0), 0.0, spec.ego_speed, goal, spec.duration)
     return World("parked-cars-pedestrian", "", DT, road, tuple(obstacles), prob)
 

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-cyclist" date="2026-12-14">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-cyclist" date="2026-12-18">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -12397,7 +12397,7 @@
       </time>
       <position>
         <point>
-          <x>-33.2510001000</x>
+          <x>-35.4836213866</x>
           <y>-0.35</y>
         </point>
       </position>
@@ -12424,7 +12424,7 @@
         </time>
         <position>
           <point>
-            <x>-32.7510001000</x>
+            <x>-34.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12444,7 +12444,7 @@
         </time>
         <position>
           <point>
-            <x>-32.2510001000</x>
+            <x>-34.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12464,7 +12464,7 @@
         </time>
         <position>
           <point>
-            <x>-31.7510001000</x>
+            <x>-33.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12484,7 +12484,7 @@
         </time>
         <position>
           <point>
-            <x>-31.2510001000</x>
+            <x>-33.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12504,7 +12504,7 @@
         </time>
         <position>
           <point>
-            <x>-30.7510001000</x>
+            <x>-32.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12524,7 +12524,7 @@
         </time>
         <position>
           <point>
-            <x>-30.2510001000</x>
+            <x>-32.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12544,7 +12544,7 @@
         </time>
         <position>
           <point>
-            <x>-29.7510001000</x>
+            <x>-31.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12564,7 +12564,7 @@
         </time>
         <position>
           <point>
-            <x>-29.2510001000</x>
+            <x>-31.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12584,7 +12584,7 @@
         </time>
         <position>
           <point>
-            <x>-28.7510001000</x>
+            <x>-30.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12604,7 +12604,7 @@
         </time>
         <position>
           <point>
-            <x>-28.2510001000</x>
+            <x>-30.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12624,7 +12624,7 @@
         </time>
         <position>
           <point>
-            <x>-27.7510001000</x>
+            <x>-29.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12644,7 +12644,7 @@
         </time>
         <position>
           <point>
-            <x>-27.2510001000</x>
+            <x>-29.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12664,7 +12664,7 @@
         </time>
         <position>
           <point>
-            <x>-26.7510001000</x>
+            <x>-28.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12684,7 +12684,7 @@
         </time>
         <position>
           <point>
-            <x>-26.2510001000</x>
+            <x>-28.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12704,7 +12704,7 @@
         </time>
         <position>
           <point>
-            <x>-25.7510001000</x>
+            <x>-27.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12724,7 +12724,7 @@
         </time>
         <position>
           <point>
-            <x>-25.2510001000</x>
+            <x>-27.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12744,7 +12744,7 @@
         </time>
         <position>
           <point>
-            <x>-24.7510001000</x>
+            <x>-26.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12764,7 +12764,7 @@
         </time>
         <position>
           <point>
-            <x>-24.2510001000</x>
+            <x>-26.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12784,7 +12784,7 @@
         </time>
         <position>
           <point>
-            <x>-23.7510001000</x>
+            <x>-25.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12804,7 +12804,7 @@
         </time>
         <position>
           <point>
-            <x>-23.2510001000</x>
+            <x>-25.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12824,7 +12824,7 @@
         </time>
         <position>
           <point>
-            <x>-22.7510001000</x>
+            <x>-24.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12844,7 +12844,7 @@
         </time>
         <position>
           <point>
-            <x>-22.2510001000</x>
+            <x>-24.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12864,7 +12864,7 @@
         </time>
         <position>
           <point>
-            <x>-21.7510001000</x>
+            <x>-23.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12884,7 +12884,7 @@
         </time>
         <position>
           <point>
-            <x>-21.2510001000</x>
+            <x>-23.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12904,7 +12904,7 @@
         </time>
         <position>
           <point>
-            <x>-20.7510001000</x>
+            <x>-22.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12924,7 +12924,7 @@
         </time>
         <position>
           <point>
-            <x>-20.2510001000</x>
+            <x>-22.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12944,7 +12944,7 @@
         </time>
         <position>
           <point>
-            <x>-19.7510001000</x>
+            <x>-21.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12964,7 +12964,7 @@
         </time>
         <position>
           <point>
-            <x>-19.2510001000</x>
+            <x>-21.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -12984,7 +12984,7 @@
         </time>
         <position>
           <point>
-            <x>-18.7510001000</x>
+            <x>-20.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13004,7 +13004,7 @@
         </time>
         <position>
           <point>
-            <x>-18.2510001000</x>
+            <x>-20.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13024,7 +13024,7 @@
         </time>
         <position>
           <point>
-            <x>-17.7510001000</x>
+            <x>-19.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13044,7 +13044,7 @@
         </time>
         <position>
           <point>
-            <x>-17.2510001000</x>
+            <x>-19.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13064,7 +13064,7 @@
         </time>
         <position>
           <point>
-            <x>-16.7510001000</x>
+            <x>-18.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13084,7 +13084,7 @@
         </time>
         <position>
           <point>
-            <x>-16.2510001000</x>
+            <x>-18.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13104,7 +13104,7 @@
         </time>
         <position>
           <point>
-            <x>-15.7510001000</x>
+            <x>-17.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13124,7 +13124,7 @@
         </time>
         <position>
           <point>
-            <x>-15.2510001000</x>
+            <x>-17.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13144,7 +13144,7 @@
         </time>
         <position>
           <point>
-            <x>-14.7510001000</x>
+            <x>-16.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13164,7 +13164,7 @@
         </time>
         <position>
           <point>
-            <x>-14.2510001000</x>
+            <x>-16.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13184,7 +13184,7 @@
         </time>
         <position>
           <point>
-            <x>-13.7510001000</x>
+            <x>-15.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13204,7 +13204,7 @@
         </time>
         <position>
           <point>
-            <x>-13.2510001000</x>
+            <x>-15.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13224,7 +13224,7 @@
         </time>
         <position>
           <point>
-            <x>-12.7510001000</x>
+            <x>-14.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13244,7 +13244,7 @@
         </time>
         <position>
           <point>
-            <x>-12.2510001000</x>
+            <x>-14.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13264,7 +13264,7 @@
         </time>
         <position>
           <point>
-            <x>-11.7510001000</x>
+            <x>-13.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13284,7 +13284,7 @@
         </time>
         <position>
           <point>
-            <x>-11.2510001000</x>
+            <x>-13.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13304,7 +13304,7 @@
         </time>
         <position>
           <point>
-            <x>-10.7510001000</x>
+            <x>-12.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13324,7 +13324,7 @@
         </time>
         <position>
           <point>
-            <x>-10.2510001000</x>
+            <x>-12.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13344,7 +13344,7 @@
         </time>
         <position>
           <point>
-            <x>-9.7510001000</x>
+            <x>-11.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13364,7 +13364,7 @@
         </time>
         <position>
           <point>
-            <x>-9.2510001000</x>
+            <x>-11.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13384,7 +13384,7 @@
         </time>
         <position>
           <point>
-            <x>-8.7510001000</x>
+            <x>-10.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13404,7 +13404,7 @@
         </time>
         <position>
           <point>
-            <x>-8.2510001000</x>
+            <x>-10.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13424,7 +13424,7 @@
         </time>
         <position>
           <point>
-            <x>-7.7510001000</x>
+            <x>-9.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13444,7 +13444,7 @@
         </time>
         <position>
           <point>
-            <x>-7.2510001000</x>
+            <x>-9.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13464,7 +13464,7 @@
         </time>
         <position>
           <point>
-            <x>-6.7510001000</x>
+            <x>-8.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13484,7 +13484,7 @@
         </time>
         <position>
           <point>
-            <x>-6.2510001000</x>
+            <x>-8.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13504,7 +13504,7 @@
         </time>
         <position>
           <point>
-            <x>-5.7510001000</x>
+            <x>-7.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13524,7 +13524,7 @@
         </time>
         <position>
           <point>
-            <x>-5.2510001000</x>
+            <x>-7.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13544,7 +13544,7 @@
         </time>
         <position>
           <point>
-            <x>-4.7510001000</x>
+            <x>-6.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13564,7 +13564,7 @@
         </time>
         <position>
           <point>
-            <x>-4.2510001000</x>
+            <x>-6.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13584,7 +13584,7 @@
         </time>
         <position>
           <point>
-            <x>-3.7510001000</x>
+            <x>-5.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13604,7 +13604,7 @@
         </time>
         <position>
           <point>
-            <x>-3.2510001000</x>
+            <x>-5.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13624,7 +13624,7 @@
         </time>
         <position>
           <point>
-            <x>-2.7510001000</x>
+            <x>-4.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13644,7 +13644,7 @@
         </time>
         <position>
           <point>
-            <x>-2.2510001000</x>
+            <x>-4.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13664,7 +13664,7 @@
         </time>
         <position>
           <point>
-            <x>-1.7510001000</x>
+            <x>-3.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13684,7 +13684,7 @@
         </time>
         <position>
           <point>
-            <x>-1.2510001000</x>
+            <x>-3.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13704,7 +13704,7 @@
         </time>
         <position>
           <point>
-            <x>-0.7510001000</x>
+            <x>-2.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13724,7 +13724,7 @@
         </time>
         <position>
           <point>
-            <x>-0.2510001000</x>
+            <x>-2.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13744,7 +13744,7 @@
         </time>
         <position>
           <point>
-            <x>0.2489998999</x>
+            <x>-1.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13764,7 +13764,7 @@
         </time>
         <position>
           <point>
-            <x>0.7489998999</x>
+            <x>-1.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13784,7 +13784,7 @@
         </time>
         <position>
           <point>
-            <x>1.2489998999</x>
+            <x>-0.9836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13804,7 +13804,7 @@
         </time>
         <position>
           <point>
-            <x>1.7489998999</x>
+            <x>-0.4836213866</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13824,7 +13824,7 @@
         </time>
         <position>
           <point>
-            <x>2.2489998999</x>
+            <x>0.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13844,7 +13844,7 @@
         </time>
         <position>
           <point>
-            <x>2.7489998999</x>
+            <x>0.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13864,7 +13864,7 @@
         </time>
         <position>
           <point>
-            <x>3.2489998999</x>
+            <x>1.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13884,7 +13884,7 @@
         </time>
         <position>
           <point>
-            <x>3.7489998999</x>
+            <x>1.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13904,7 +13904,7 @@
         </time>
         <position>
           <point>
-            <x>4.2489998999</x>
+            <x>2.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13924,7 +13924,7 @@
         </time>
         <position>
           <point>
-            <x>4.7489998999</x>
+            <x>2.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13944,7 +13944,7 @@
         </time>
         <position>
           <point>
-            <x>5.2489998999</x>
+            <x>3.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13964,7 +13964,7 @@
         </time>
         <position>
           <point>
-            <x>5.7489998999</x>
+            <x>3.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -13984,7 +13984,7 @@
         </time>
         <position>
           <point>
-            <x>6.2489998999</x>
+            <x>4.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14004,7 +14004,7 @@
         </time>
         <position>
           <point>
-            <x>6.7489998999</x>
+            <x>4.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14024,7 +14024,7 @@
         </time>
         <position>
           <point>
-            <x>7.2489998999</x>
+            <x>5.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14044,7 +14044,7 @@
         </time>
         <position>
           <point>
-            <x>7.7489998999</x>
+            <x>5.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14064,7 +14064,7 @@
         </time>
         <position>
           <point>
-            <x>8.2489998999</x>
+            <x>6.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14084,7 +14084,7 @@
         </time>
         <position>
           <point>
-            <x>8.7489998999</x>
+            <x>6.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14104,7 +14104,7 @@
         </time>
         <position>
           <point>
-            <x>9.2489998999</x>
+            <x>7.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14124,7 +14124,7 @@
         </time>
         <position>
           <point>
-            <x>9.7489998999</x>
+            <x>7.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14144,7 +14144,7 @@
         </time>
         <position>
           <point>
-            <x>10.2489998999</x>
+            <x>8.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14164,7 +14164,7 @@
         </time>
         <position>
           <point>
-            <x>10.7489998999</x>
+            <x>8.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14184,7 +14184,7 @@
         </time>
         <position>
           <point>
-            <x>11.2489998999</x>
+            <x>9.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14204,7 +14204,7 @@
         </time>
         <position>
           <point>
-            <x>11.7489998999</x>
+            <x>9.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14224,7 +14224,7 @@
         </time>
         <position>
           <point>
-            <x>12.2489998999</x>
+            <x>10.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14244,7 +14244,7 @@
         </time>
         <position>
           <point>
-            <x>12.7489998999</x>
+            <x>10.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14264,7 +14264,7 @@
         </time>
         <position>
           <point>
-            <x>13.2489998999</x>
+            <x>11.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14284,7 +14284,7 @@
         </time>
         <position>
           <point>
-            <x>13.7489998999</x>
+            <x>11.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14304,7 +14304,7 @@
         </time>
         <position>
           <point>
-            <x>14.2489998999</x>
+            <x>12.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14324,7 +14324,7 @@
         </time>
         <position>
           <point>
-            <x>14.7489998999</x>
+            <x>12.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14344,7 +14344,7 @@
         </time>
         <position>
           <point>
-            <x>15.2489998999</x>
+            <x>13.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14364,7 +14364,7 @@
         </time>
         <position>
           <point>
-            <x>15.7489998999</x>
+            <x>13.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14384,7 +14384,7 @@
         </time>
         <position>
           <point>
-            <x>16.2489998999</x>
+            <x>14.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14404,7 +14404,7 @@
         </time>
         <position>
           <point>
-            <x>16.7489998999</x>
+            <x>14.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14424,7 +14424,7 @@
         </time>
         <position>
           <point>
-            <x>17.2489998999</x>
+            <x>15.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14444,7 +14444,7 @@
         </time>
         <position>
           <point>
-            <x>17.7489998999</x>
+            <x>15.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14464,7 +14464,7 @@
         </time>
         <position>
           <point>
-            <x>18.2489998999</x>
+            <x>16.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14484,7 +14484,7 @@
         </time>
         <position>
           <point>
-            <x>18.7489998999</x>
+            <x>16.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14504,7 +14504,7 @@
         </time>
         <position>
           <point>
-            <x>19.2489998999</x>
+            <x>17.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14524,7 +14524,7 @@
         </time>
         <position>
           <point>
-            <x>19.7489998999</x>
+            <x>17.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14544,7 +14544,7 @@
         </time>
         <position>
           <point>
-            <x>20.2489998999</x>
+            <x>18.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14564,7 +14564,7 @@
         </time>
         <position>
           <point>
-            <x>20.7489998999</x>
+            <x>18.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14584,7 +14584,7 @@
         </time>
         <position>
           <point>
-            <x>21.2489998999</x>
+            <x>19.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14604,7 +14604,7 @@
         </time>
         <position>
           <point>
-            <x>21.7489998999</x>
+            <x>19.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14624,7 +14624,7 @@
         </time>
         <position>
           <point>
-            <x>22.2489998999</x>
+            <x>20.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14644,7 +14644,7 @@
         </time>
         <position>
           <point>
-            <x>22.7489998999</x>
+            <x>20.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14664,7 +14664,7 @@
         </time>
         <position>
           <point>
-            <x>23.2489998999</x>
+            <x>21.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14684,7 +14684,7 @@
         </time>
         <position>
           <point>
-            <x>23.7489998999</x>
+            <x>21.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14704,7 +14704,7 @@
         </time>
         <position>
           <point>
-            <x>24.2489998999</x>
+            <x>22.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14724,7 +14724,7 @@
         </time>
         <position>
           <point>
-            <x>24.7489998999</x>
+            <x>22.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14744,7 +14744,7 @@
         </time>
         <position>
           <point>
-            <x>25.2489998999</x>
+            <x>23.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14764,7 +14764,7 @@
         </time>
         <position>
           <point>
-            <x>25.7489998999</x>
+            <x>23.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14784,7 +14784,7 @@
         </time>
         <position>
           <point>
-            <x>26.2489998999</x>
+            <x>24.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14804,7 +14804,7 @@
         </time>
         <position>
           <point>
-            <x>26.7489998999</x>
+            <x>24.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14824,7 +14824,7 @@
         </time>
         <position>
           <point>
-            <x>27.2489998999</x>
+            <x>25.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14844,7 +14844,7 @@
         </time>
         <position>
           <point>
-            <x>27.7489998999</x>
+            <x>25.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14864,7 +14864,7 @@
         </time>
         <position>
           <point>
-            <x>28.2489998999</x>
+            <x>26.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14884,7 +14884,7 @@
         </time>
         <position>
           <point>
-            <x>28.7489998999</x>
+            <x>26.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14904,7 +14904,7 @@
         </time>
         <position>
           <point>
-            <x>29.2489998999</x>
+            <x>27.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14924,7 +14924,7 @@
         </time>
         <position>
           <point>
-            <x>29.7489998999</x>
+            <x>27.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14944,7 +14944,7 @@
         </time>
         <position>
           <point>
-            <x>30.2489998999</x>
+            <x>28.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14964,7 +14964,7 @@
         </time>
         <position>
           <point>
-            <x>30.7489998999</x>
+            <x>28.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -14984,7 +14984,7 @@
         </time>
         <position>
           <point>
-            <x>31.2489998999</x>
+            <x>29.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15004,7 +15004,7 @@
         </time>
         <position>
           <point>
-            <x>31.7489998999</x>
+            <x>29.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15024,7 +15024,7 @@
         </time>
         <position>
           <point>
-            <x>32.2489998999</x>
+            <x>30.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15044,7 +15044,7 @@
         </time>
         <position>
           <point>
-            <x>32.7489998999</x>
+            <x>30.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15064,7 +15064,7 @@
         </time>
         <position>
           <point>
-            <x>33.2489998999</x>
+            <x>31.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15084,7 +15084,7 @@
         </time>
         <position>
           <point>
-            <x>33.7489998999</x>
+            <x>31.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15104,7 +15104,7 @@
         </time>
         <position>
           <point>
-            <x>34.2489998999</x>
+            <x>32.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15124,7 +15124,7 @@
         </time>
         <position>
           <point>
-            <x>34.7489998999</x>
+            <x>32.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15144,7 +15144,7 @@
         </time>
         <position>
           <point>
-            <x>35.2489998999</x>
+            <x>33.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15164,7 +15164,7 @@
         </time>
         <position>
           <point>
-            <x>35.7489998999</x>
+            <x>33.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15184,7 +15184,7 @@
         </time>
         <position>
           <point>
-            <x>36.2489998999</x>
+            <x>34.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15204,7 +15204,7 @@
         </time>
         <position>
           <point>
-            <x>36.7489998999</x>
+            <x>34.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15224,7 +15224,7 @@
         </time>
         <position>
           <point>
-            <x>37.2489998999</x>
+            <x>35.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15244,7 +15244,7 @@
         </time>
         <position>
           <point>
-            <x>37.7489998999</x>
+            <x>35.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15264,7 +15264,7 @@
         </time>
         <position>
           <point>
-            <x>38.2489998999</x>
+            <x>36.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15284,7 +15284,7 @@
         </time>
         <position>
           <point>
-            <x>38.7489998999</x>
+            <x>36.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15304,7 +15304,7 @@
         </time>
         <position>
           <point>
-            <x>39.2489998999</x>
+            <x>37.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15324,7 +15324,7 @@
         </time>
         <position>
           <point>
-            <x>39.7489998999</x>
+            <x>37.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15344,7 +15344,7 @@
         </time>
         <position>
           <point>
-            <x>40.2489998999</x>
+            <x>38.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15364,7 +15364,7 @@
         </time>
         <position>
           <point>
-            <x>40.7489998999</x>
+            <x>38.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15384,7 +15384,7 @@
         </time>
         <position>
           <point>
-            <x>41.2489998999</x>
+            <x>39.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15404,7 +15404,7 @@
         </time>
         <position>
           <point>
-            <x>41.7489998999</x>
+            <x>39.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15424,7 +15424,7 @@
         </time>
         <position>
           <point>
-            <x>42.2489998999</x>
+            <x>40.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15444,7 +15444,7 @@
         </time>
         <position>
           <point>
-            <x>42.7489998999</x>
+            <x>40.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15464,7 +15464,7 @@
         </time>
         <position>
           <point>
-            <x>43.2489998999</x>
+            <x>41.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15484,7 +15484,7 @@
         </time>
         <position>
           <point>
-            <x>43.7489998999</x>
+            <x>41.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15504,7 +15504,7 @@
         </time>
         <position>
           <point>
-            <x>44.2489998999</x>
+            <x>42.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15524,7 +15524,7 @@
         </time>
         <position>
           <point>
-            <x>44.7489998999</x>
+            <x>42.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15544,7 +15544,7 @@
         </time>
         <position>
           <point>
-            <x>45.2489998999</x>
+            <x>43.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15564,7 +15564,7 @@
         </time>
         <position>
           <point>
-            <x>45.7489998999</x>
+            <x>43.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15584,7 +15584,7 @@
         </time>
         <position>
           <point>
-            <x>46.2489998999</x>
+            <x>44.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15604,7 +15604,7 @@
         </time>
         <position>
           <point>
-            <x>46.7489998999</x>
+            <x>44.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15624,7 +15624,7 @@
         </time>
         <position>
           <point>
-            <x>47.2489998999</x>
+            <x>45.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15644,7 +15644,7 @@
         </time>
         <position>
           <point>
-            <x>47.7489998999</x>
+            <x>45.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15664,7 +15664,7 @@
         </time>
         <position>
           <point>
-            <x>48.2489998999</x>
+            <x>46.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15684,7 +15684,7 @@
         </time>
         <position>
           <point>
-            <x>48.7489998999</x>
+            <x>46.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15704,7 +15704,7 @@
         </time>
         <position>
           <point>
-            <x>49.2489998999</x>
+            <x>47.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15724,7 +15724,7 @@
         </time>
         <position>
           <point>
-            <x>49.7489998999</x>
+            <x>47.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15744,7 +15744,7 @@
         </time>
         <position>
           <point>
-            <x>50.2489998999</x>
+            <x>48.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15764,7 +15764,7 @@
         </time>
         <position>
           <point>
-            <x>50.7489998999</x>
+            <x>48.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15784,7 +15784,7 @@
         </time>
         <position>
           <point>
-            <x>51.2489998999</x>
+            <x>49.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15804,7 +15804,7 @@
         </time>
         <position>
           <point>
-            <x>51.7489998999</x>
+            <x>49.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15824,7 +15824,7 @@
         </time>
         <position>
           <point>
-            <x>52.2489998999</x>
+            <x>50.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15844,7 +15844,7 @@
         </time>
         <position>
           <point>
-            <x>52.7489998999</x>
+            <x>50.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15864,7 +15864,7 @@
         </time>
         <position>
           <point>
-            <x>53.2489998999</x>
+            <x>51.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15884,7 +15884,7 @@
         </time>
         <position>
           <point>
-            <x>53.7489998999</x>
+            <x>51.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15904,7 +15904,7 @@
         </time>
         <position>
           <point>
-            <x>54.2489998999</x>
+            <x>52.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15924,7 +15924,7 @@
         </time>
         <position>
           <point>
-            <x>54.7489998999</x>
+            <x>52.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15944,7 +15944,7 @@
         </time>
         <position>
           <point>
-            <x>55.2489998999</x>
+            <x>53.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15964,7 +15964,7 @@
         </time>
         <position>
           <point>
-            <x>55.7489998999</x>
+            <x>53.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -15984,7 +15984,7 @@
         </time>
         <position>
           <point>
-            <x>56.2489998999</x>
+            <x>54.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16004,7 +16004,7 @@
         </time>
         <position>
           <point>
-            <x>56.7489998999</x>
+            <x>54.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16024,7 +16024,7 @@
         </time>
         <position>
           <point>
-            <x>57.2489998999</x>
+            <x>55.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16044,7 +16044,7 @@
         </time>
         <position>
           <point>
-            <x>57.7489998999</x>
+            <x>55.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16064,7 +16064,7 @@
         </time>
         <position>
           <point>
-            <x>58.2489998999</x>
+            <x>56.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16084,7 +16084,7 @@
         </time>
         <position>
           <point>
-            <x>58.7489998999</x>
+            <x>56.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16104,7 +16104,7 @@
         </time>
         <position>
           <point>
-            <x>59.2489998999</x>
+            <x>57.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16124,7 +16124,7 @@
         </time>
         <position>
           <point>
-            <x>59.7489998999</x>
+            <x>57.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16144,7 +16144,7 @@
         </time>
         <position>
           <point>
-            <x>60.2489998999</x>
+            <x>58.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16164,7 +16164,7 @@
         </time>
         <position>
           <point>
-            <x>60.7489998999</x>
+            <x>58.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16184,7 +16184,7 @@
         </time>
         <position>
           <point>
-            <x>61.2489998999</x>
+            <x>59.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16204,7 +16204,7 @@
         </time>
         <position>
           <point>
-            <x>61.7489998999</x>
+            <x>59.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16224,7 +16224,7 @@
         </time>
         <position>
           <point>
-            <x>62.2489998999</x>
+            <x>60.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16244,7 +16244,7 @@
         </time>
         <position>
           <point>
-            <x>62.7489998999</x>
+            <x>60.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16264,7 +16264,7 @@
         </time>
         <position>
           <point>
-            <x>63.2489998999</x>
+            <x>61.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16284,7 +16284,7 @@
         </time>
         <position>
           <point>
-            <x>63.7489998999</x>
+            <x>61.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16304,7 +16304,7 @@
         </time>
         <position>
           <point>
-            <x>64.2489998999</x>
+            <x>62.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16324,7 +16324,7 @@
         </time>
         <position>
           <point>
-            <x>64.7489998999</x>
+            <x>62.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16344,7 +16344,7 @@
         </time>
         <position>
           <point>
-            <x>65.2489998999</x>
+            <x>63.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16364,7 +16364,7 @@
         </time>
         <position>
           <point>
-            <x>65.7489998999</x>
+            <x>63.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16384,7 +16384,7 @@
         </time>
         <position>
           <point>
-            <x>66.2489998999</x>
+            <x>64.0163786133</x>
             <y>-0.35</y>
           </point>
         </position>
@@ -16404,7 +16404,7 @@
         </time>
         <position>
           <point>
-            <x>66.7489998999</x>
+            <x>64.5163786133</x>
             <y>-0.35</y>
           </point>
         </position>

@@ -1,5 +1,5 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-truck-clear" date="2026-12-14">
+<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="occluscope" affiliation="" source="occluscope scenario generator" benchmarkID="left-turn-truck-clear" date="2026-12-18">
   <location>
     <geoNameId>-999</geoNameId>
     <gpsLatitude>999</gpsLatitude>
@@ -7176,7 +7176,7 @@
       <position>
         <point>
           <x>-1.7499999999</x>
-          <y>11.6499999999</y>
+          <y>9.5</y>
         </point>
       </position>
       <orientation>
@@ -7203,7 +7203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6000000000</y>
+            <y>9.4500000000</y>
           </point>
         </position>
         <velocity>
@@ -7223,7 +7223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5499999999</y>
+            <y>9.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7243,7 +7243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5</y>
+            <y>9.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7263,7 +7263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.4499999999</y>
+            <y>9.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7283,7 +7283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3999999999</y>
+            <y>9.25</y>
           </point>
         </position>
         <velocity>
@@ -7303,7 +7303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3500000000</y>
+            <y>9.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -7323,7 +7323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2999999999</y>
+            <y>9.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7343,7 +7343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.25</y>
+            <y>9.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -7363,7 +7363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1999999999</y>
+            <y>9.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7383,7 +7383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1499999999</y>
+            <y>9.0</y>
           </point>
         </position>
         <velocity>
@@ -7403,7 +7403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1000000000</y>
+            <y>8.9500000000</y>
           </point>
         </position>
         <velocity>
@@ -7423,7 +7423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0499999999</y>
+            <y>8.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -7443,7 +7443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0</y>
+            <y>8.8500000000</y>
           </point>
         </position>
         <velocity>
@@ -7463,7 +7463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.9499999999</y>
+            <y>8.7999999999</y>
           </point>
         </position>
         <velocity>
@@ -7483,7 +7483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8999999999</y>
+            <y>8.75</y>
           </point>
         </position>
         <velocity>
@@ -7503,7 +7503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8500000000</y>
+            <y>8.7000000000</y>
           </point>
         </position>
         <velocity>
@@ -7523,7 +7523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.7999999999</y>
+            <y>8.6499999999</y>
           </point>
         </position>
         <velocity>
@@ -7543,7 +7543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.75</y>
+            <y>8.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -7563,7 +7563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6999999999</y>
+            <y>8.5499999999</y>
           </point>
         </position>
         <velocity>
@@ -7583,7 +7583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6499999999</y>
+            <y>8.5</y>
           </point>
         </position>
         <velocity>
@@ -7603,7 +7603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6000000000</y>
+            <y>8.4500000000</y>
           </point>
         </position>
         <velocity>
@@ -7623,7 +7623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5499999999</y>
+            <y>8.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7643,7 +7643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5</y>
+            <y>8.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7663,7 +7663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.4499999999</y>
+            <y>8.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7683,7 +7683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3999999999</y>
+            <y>8.25</y>
           </point>
         </position>
         <velocity>
@@ -7703,7 +7703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3500000000</y>
+            <y>8.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -7723,7 +7723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.2999999999</y>
+            <y>8.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7743,7 +7743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.25</y>
+            <y>8.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -7763,7 +7763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1999999999</y>
+            <y>8.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7783,7 +7783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1499999999</y>
+            <y>8.0</y>
           </point>
         </position>
         <velocity>
@@ -7803,7 +7803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0999999999</y>
+            <y>7.9500000000</y>
           </point>
         </position>
         <velocity>
@@ -7823,7 +7823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0499999999</y>
+            <y>7.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -7843,7 +7843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0</y>
+            <y>7.8500000000</y>
           </point>
         </position>
         <velocity>
@@ -7863,7 +7863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9499999999</y>
+            <y>7.7999999999</y>
           </point>
         </position>
         <velocity>
@@ -7883,7 +7883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7903,7 +7903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7923,7 +7923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7943,7 +7943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7963,7 +7963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7983,7 +7983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8003,7 +8003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8023,7 +8023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8043,7 +8043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8063,7 +8063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8083,7 +8083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8103,7 +8103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8123,7 +8123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8143,7 +8143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8163,7 +8163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8183,7 +8183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8203,7 +8203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8223,7 +8223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8243,7 +8243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8263,7 +8263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8283,7 +8283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8303,7 +8303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8323,7 +8323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8343,7 +8343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8363,7 +8363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8383,7 +8383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8403,7 +8403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8423,7 +8423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8443,7 +8443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8463,7 +8463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8483,7 +8483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8503,7 +8503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8523,7 +8523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8543,7 +8543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8563,7 +8563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8583,7 +8583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8603,7 +8603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8623,7 +8623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8643,7 +8643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8663,7 +8663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8683,7 +8683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8703,7 +8703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8723,7 +8723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8743,7 +8743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8763,7 +8763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8783,7 +8783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8803,7 +8803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8823,7 +8823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8843,7 +8843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8863,7 +8863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8883,7 +8883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8903,7 +8903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8923,7 +8923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8943,7 +8943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8963,7 +8963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8983,7 +8983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9003,7 +9003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9023,7 +9023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9043,7 +9043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9063,7 +9063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9083,7 +9083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9103,7 +9103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9123,7 +9123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9143,7 +9143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9163,7 +9163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9183,7 +9183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9203,7 +9203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9174999999</y>
+            <y>7.7674999999</y>
           </point>
         </position>
         <velocity>
@@ -9223,7 +9223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8949999999</y>
+            <y>7.7449999999</y>
           </point>
         </position>
         <velocity>
@@ -9243,7 +9243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8574999999</y>
+            <y>7.7074999999</y>
           </point>
         </position>
         <velocity>
@@ -9263,7 +9263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.805</y>
+            <y>7.6550000000</y>
           </point>
         </position>
         <velocity>
@@ -9283,7 +9283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.7374999999</y>
+            <y>7.5874999999</y>
           </point>
         </position>
         <velocity>
@@ -9303,7 +9303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6549999999</y>
+            <y>7.5049999999</y>
           </point>
         </position>
         <velocity>
@@ -9323,7 +9323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.5574999999</y>
+            <y>7.4074999999</y>
           </point>
         </position>
         <velocity>
@@ -9343,7 +9343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.4449999999</y>
+            <y>7.2950000000</y>
           </point>
         </position>
         <velocity>
@@ -9363,7 +9363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.3174999999</y>
+            <y>7.1674999999</y>
           </point>
         </position>
         <velocity>
@@ -9383,7 +9383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.1749999999</y>
+            <y>7.0249999999</y>
           </point>
         </position>
         <velocity>
@@ -9403,7 +9403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.0174999999</y>
+            <y>6.8675</y>
           </point>
         </position>
         <velocity>
@@ -9423,7 +9423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8449999999</y>
+            <y>6.695</y>
           </point>
         </position>
         <velocity>
@@ -9443,7 +9443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.6574999999</y>
+            <y>6.5075</y>
           </point>
         </position>
         <velocity>
@@ -9463,7 +9463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4549999999</y>
+            <y>6.305</y>
           </point>
         </position>
         <velocity>
@@ -9483,7 +9483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.2374999999</y>
+            <y>6.0874999999</y>
           </point>
         </position>
         <velocity>
@@ -9503,7 +9503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0049999999</y>
+            <y>5.8549999999</y>
           </point>
         </position>
         <velocity>
@@ -9523,7 +9523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.7574999999</y>
+            <y>5.6074999999</y>
           </point>
         </position>
         <velocity>
@@ -9543,7 +9543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.4949999999</y>
+            <y>5.3449999999</y>
           </point>
         </position>
         <velocity>
@@ -9563,7 +9563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2174999999</y>
+            <y>5.0674999999</y>
           </point>
         </position>
         <velocity>
@@ -9583,7 +9583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.9249999999</y>
+            <y>4.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9602,8 +9602,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>6.6174999999</y>
+            <x>-1.75</x>
+            <y>4.4675000000</y>
           </point>
         </position>
         <velocity>
@@ -9622,8 +9622,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>6.2949999999</y>
+            <x>-1.75</x>
+            <y>4.1449999999</y>
           </point>
         </position>
         <velocity>
@@ -9642,8 +9642,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>5.9574999999</y>
+            <x>-1.75</x>
+            <y>3.8074999999</y>
           </point>
         </position>
         <velocity>
@@ -9663,7 +9663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.6049999999</y>
+            <y>3.4549999999</y>
           </point>
         </position>
         <velocity>
@@ -9683,7 +9683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2374999999</y>
+            <y>3.0874999999</y>
           </point>
         </position>
         <velocity>
@@ -9703,7 +9703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8549999999</y>
+            <y>2.7049999999</y>
           </point>
         </position>
         <velocity>
@@ -9722,8 +9722,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4574999999</y>
+            <x>-1.7499999999</x>
+            <y>2.3074999999</y>
           </point>
         </position>
         <velocity>
@@ -9742,8 +9742,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0449999999</y>
+            <x>-1.7499999999</x>
+            <y>1.8949999999</y>
           </point>
         </position>
         <velocity>
@@ -9762,8 +9762,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6174999999</y>
+            <x>-1.7499999999</x>
+            <y>1.4675000000</y>
           </point>
         </position>
         <velocity>
@@ -9783,7 +9783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.1749999999</y>
+            <y>1.0249999999</y>
           </point>
         </position>
         <velocity>
@@ -9803,7 +9803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.7174999999</y>
+            <y>0.5674999999</y>
           </point>
         </position>
         <velocity>
@@ -9823,7 +9823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.2449999999</y>
+            <y>0.0949999999</y>
           </point>
         </position>
         <velocity>
@@ -9843,7 +9843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.7574999999</y>
+            <y>-0.3924999999</y>
           </point>
         </position>
         <velocity>
@@ -9863,7 +9863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.2549999999</y>
+            <y>-0.8950000000</y>
           </point>
         </position>
         <velocity>
@@ -9883,7 +9883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.7374999999</y>
+            <y>-1.4125000000</y>
           </point>
         </position>
         <velocity>
@@ -9903,7 +9903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.2049999999</y>
+            <y>-1.9450000000</y>
           </point>
         </position>
         <velocity>
@@ -9923,7 +9923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.3425000000</y>
+            <y>-2.4925000000</y>
           </point>
         </position>
         <velocity>
@@ -9943,7 +9943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.9050000000</y>
+            <y>-3.0550000000</y>
           </point>
         </position>
         <velocity>
@@ -9963,7 +9963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.4825000000</y>
+            <y>-3.6325000000</y>
           </point>
         </position>
         <velocity>
@@ -9983,7 +9983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.0750000000</y>
+            <y>-4.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10003,7 +10003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.6750000000</y>
+            <y>-4.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10023,7 +10023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.2750000000</y>
+            <y>-5.4249999999</y>
           </point>
         </position>
         <velocity>
@@ -10043,7 +10043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.875</y>
+            <y>-6.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10062,8 +10062,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-4.4750000000</y>
+            <x>-1.75</x>
+            <y>-6.625</y>
           </point>
         </position>
         <velocity>
@@ -10083,7 +10083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.0750000000</y>
+            <y>-7.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10103,7 +10103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.6750000000</y>
+            <y>-7.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10122,8 +10122,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.2750000000</y>
+            <x>-1.7499999999</x>
+            <y>-8.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10143,7 +10143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-6.8750000000</y>
+            <y>-9.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10163,7 +10163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.4750000000</y>
+            <y>-9.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10183,7 +10183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.0750000000</y>
+            <y>-10.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10203,7 +10203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.6750000000</y>
+            <y>-10.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10223,7 +10223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.2750000000</y>
+            <y>-11.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10243,7 +10243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.8750000000</y>
+            <y>-12.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10263,7 +10263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.4750000000</y>
+            <y>-12.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10283,7 +10283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.0750000000</y>
+            <y>-13.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10303,7 +10303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.6750000000</y>
+            <y>-13.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10323,7 +10323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.2750000000</y>
+            <y>-14.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10343,7 +10343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.8750000000</y>
+            <y>-15.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10363,7 +10363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.4750000000</y>
+            <y>-15.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10383,7 +10383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.0750000000</y>
+            <y>-16.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10403,7 +10403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.6750000000</y>
+            <y>-16.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10423,7 +10423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.2750000000</y>
+            <y>-17.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10443,7 +10443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.8750000000</y>
+            <y>-18.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10463,7 +10463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.4750000000</y>
+            <y>-18.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10483,7 +10483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.0750000000</y>
+            <y>-19.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10503,7 +10503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.6750000000</y>
+            <y>-19.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10523,7 +10523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.2750000000</y>
+            <y>-20.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10543,7 +10543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.8750000000</y>
+            <y>-21.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10563,7 +10563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.4750000000</y>
+            <y>-21.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10583,7 +10583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-20.0750000000</y>
+            <y>-22.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10603,7 +10603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-20.6750000000</y>
+            <y>-22.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10623,7 +10623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-21.2750000000</y>
+            <y>-23.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10643,7 +10643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-21.8750000000</y>
+            <y>-24.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10663,7 +10663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-22.4750000000</y>
+            <y>-24.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10683,7 +10683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-23.0750000000</y>
+            <y>-25.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10703,7 +10703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-23.6750000000</y>
+            <y>-25.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10723,7 +10723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-24.2750000000</y>
+            <y>-26.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10743,7 +10743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-24.8750000000</y>
+            <y>-27.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10763,7 +10763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-25.4750000000</y>
+            <y>-27.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10783,7 +10783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-26.0750000000</y>
+            <y>-28.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10803,7 +10803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-26.6750000000</y>
+            <y>-28.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10823,7 +10823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-27.2750000000</y>
+            <y>-29.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10843,7 +10843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-27.8750000000</y>
+            <y>-30.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10863,7 +10863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-28.4750000000</y>
+            <y>-30.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10883,7 +10883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-29.0750000000</y>
+            <y>-31.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10903,7 +10903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-29.6750000000</y>
+            <y>-31.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10923,7 +10923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.2750000000</y>
+            <y>-32.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10943,7 +10943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.8750000000</y>
+            <y>-33.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10963,7 +10963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.4750000000</y>
+            <y>-33.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10983,7 +10983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.0750000000</y>
+            <y>-34.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -11003,7 +11003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.6750000000</y>
+            <y>-34.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -11023,7 +11023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.2750000000</y>
+            <y>-35.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -11043,7 +11043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.8750000000</y>
+            <y>-36.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -11063,7 +11063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.4750000000</y>
+            <y>-36.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -11083,7 +11083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.0750000000</y>
+            <y>-37.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -11103,7 +11103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.6750000000</y>
+            <y>-37.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -11123,7 +11123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.2750000000</y>
+            <y>-38.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -11143,7 +11143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.8750000000</y>
+            <y>-39.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -11163,7 +11163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.4750000000</y>
+            <y>-39.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -11183,7 +11183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.0750000000</y>
+            <y>-40.2250000000</y>
           </point>
         </position>
         <velocity>

@@ -7176,7 +7176,7 @@
       <position>
         <point>
           <x>-1.7499999999</x>
-          <y>11.6499999999</y>
+          <y>9.5</y>
         </point>
       </position>
       <orientation>
@@ -7203,7 +7203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.6000000000</y>
+            <y>9.4500000000</y>
           </point>
         </position>
         <velocity>
@@ -7223,7 +7223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5499999999</y>
+            <y>9.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7243,7 +7243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.5</y>
+            <y>9.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7263,7 +7263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.4499999999</y>
+            <y>9.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7283,7 +7283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3999999999</y>
+            <y>9.25</y>
           </point>
         </position>
         <velocity>
@@ -7303,7 +7303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.3500000000</y>
+            <y>9.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -7323,7 +7323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.2999999999</y>
+            <y>9.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7343,7 +7343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.25</y>
+            <y>9.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -7363,7 +7363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1999999999</y>
+            <y>9.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7383,7 +7383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1499999999</y>
+            <y>9.0</y>
           </point>
         </position>
         <velocity>
@@ -7403,7 +7403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.1000000000</y>
+            <y>8.9500000000</y>
           </point>
         </position>
         <velocity>
@@ -7423,7 +7423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0499999999</y>
+            <y>8.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -7443,7 +7443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>11.0</y>
+            <y>8.8500000000</y>
           </point>
         </position>
         <velocity>
@@ -7463,7 +7463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.9499999999</y>
+            <y>8.7999999999</y>
           </point>
         </position>
         <velocity>
@@ -7483,7 +7483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8999999999</y>
+            <y>8.75</y>
           </point>
         </position>
         <velocity>
@@ -7503,7 +7503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.8500000000</y>
+            <y>8.7000000000</y>
           </point>
         </position>
         <velocity>
@@ -7523,7 +7523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.7999999999</y>
+            <y>8.6499999999</y>
           </point>
         </position>
         <velocity>
@@ -7543,7 +7543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.75</y>
+            <y>8.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -7563,7 +7563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6999999999</y>
+            <y>8.5499999999</y>
           </point>
         </position>
         <velocity>
@@ -7583,7 +7583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6499999999</y>
+            <y>8.5</y>
           </point>
         </position>
         <velocity>
@@ -7603,7 +7603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.6000000000</y>
+            <y>8.4500000000</y>
           </point>
         </position>
         <velocity>
@@ -7623,7 +7623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5499999999</y>
+            <y>8.3999999999</y>
           </point>
         </position>
         <velocity>
@@ -7643,7 +7643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.5</y>
+            <y>8.3500000000</y>
           </point>
         </position>
         <velocity>
@@ -7663,7 +7663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.4499999999</y>
+            <y>8.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -7683,7 +7683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3999999999</y>
+            <y>8.25</y>
           </point>
         </position>
         <velocity>
@@ -7703,7 +7703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.3500000000</y>
+            <y>8.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -7723,7 +7723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.2999999999</y>
+            <y>8.1499999999</y>
           </point>
         </position>
         <velocity>
@@ -7743,7 +7743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.25</y>
+            <y>8.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -7763,7 +7763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1999999999</y>
+            <y>8.0499999999</y>
           </point>
         </position>
         <velocity>
@@ -7783,7 +7783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.1499999999</y>
+            <y>8.0</y>
           </point>
         </position>
         <velocity>
@@ -7803,7 +7803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0999999999</y>
+            <y>7.9500000000</y>
           </point>
         </position>
         <velocity>
@@ -7823,7 +7823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0499999999</y>
+            <y>7.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -7843,7 +7843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>10.0</y>
+            <y>7.8500000000</y>
           </point>
         </position>
         <velocity>
@@ -7863,7 +7863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9499999999</y>
+            <y>7.7999999999</y>
           </point>
         </position>
         <velocity>
@@ -7883,7 +7883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7903,7 +7903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7923,7 +7923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7943,7 +7943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7963,7 +7963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -7983,7 +7983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8003,7 +8003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8023,7 +8023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8043,7 +8043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8063,7 +8063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8083,7 +8083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8103,7 +8103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8123,7 +8123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8143,7 +8143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8163,7 +8163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8183,7 +8183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8203,7 +8203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8223,7 +8223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8243,7 +8243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8263,7 +8263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8283,7 +8283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8303,7 +8303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8323,7 +8323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8343,7 +8343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8363,7 +8363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8383,7 +8383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8403,7 +8403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8423,7 +8423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8443,7 +8443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8463,7 +8463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8483,7 +8483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8503,7 +8503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8523,7 +8523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8543,7 +8543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8563,7 +8563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8583,7 +8583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8603,7 +8603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8623,7 +8623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8643,7 +8643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8663,7 +8663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8683,7 +8683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8703,7 +8703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8723,7 +8723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8743,7 +8743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8763,7 +8763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8783,7 +8783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8803,7 +8803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8823,7 +8823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8843,7 +8843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8863,7 +8863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8883,7 +8883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8903,7 +8903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8923,7 +8923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8943,7 +8943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8963,7 +8963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -8983,7 +8983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9003,7 +9003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9023,7 +9023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9043,7 +9043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9063,7 +9063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9083,7 +9083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9103,7 +9103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9123,7 +9123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9143,7 +9143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9163,7 +9163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9183,7 +9183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9249999999</y>
+            <y>7.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9203,7 +9203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.9174999999</y>
+            <y>7.7674999999</y>
           </point>
         </position>
         <velocity>
@@ -9223,7 +9223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8949999999</y>
+            <y>7.7449999999</y>
           </point>
         </position>
         <velocity>
@@ -9243,7 +9243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.8574999999</y>
+            <y>7.7074999999</y>
           </point>
         </position>
         <velocity>
@@ -9263,7 +9263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.805</y>
+            <y>7.6550000000</y>
           </point>
         </position>
         <velocity>
@@ -9283,7 +9283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.7374999999</y>
+            <y>7.5874999999</y>
           </point>
         </position>
         <velocity>
@@ -9303,7 +9303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.6549999999</y>
+            <y>7.5049999999</y>
           </point>
         </position>
         <velocity>
@@ -9323,7 +9323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.5574999999</y>
+            <y>7.4074999999</y>
           </point>
         </position>
         <velocity>
@@ -9343,7 +9343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.4449999999</y>
+            <y>7.2950000000</y>
           </point>
         </position>
         <velocity>
@@ -9363,7 +9363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.3174999999</y>
+            <y>7.1674999999</y>
           </point>
         </position>
         <velocity>
@@ -9383,7 +9383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.1749999999</y>
+            <y>7.0249999999</y>
           </point>
         </position>
         <velocity>
@@ -9403,7 +9403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>9.0174999999</y>
+            <y>6.8675</y>
           </point>
         </position>
         <velocity>
@@ -9423,7 +9423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.8449999999</y>
+            <y>6.695</y>
           </point>
         </position>
         <velocity>
@@ -9443,7 +9443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.6574999999</y>
+            <y>6.5075</y>
           </point>
         </position>
         <velocity>
@@ -9463,7 +9463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.4549999999</y>
+            <y>6.305</y>
           </point>
         </position>
         <velocity>
@@ -9483,7 +9483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.2374999999</y>
+            <y>6.0874999999</y>
           </point>
         </position>
         <velocity>
@@ -9503,7 +9503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>8.0049999999</y>
+            <y>5.8549999999</y>
           </point>
         </position>
         <velocity>
@@ -9523,7 +9523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.7574999999</y>
+            <y>5.6074999999</y>
           </point>
         </position>
         <velocity>
@@ -9543,7 +9543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.4949999999</y>
+            <y>5.3449999999</y>
           </point>
         </position>
         <velocity>
@@ -9563,7 +9563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>7.2174999999</y>
+            <y>5.0674999999</y>
           </point>
         </position>
         <velocity>
@@ -9583,7 +9583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>6.9249999999</y>
+            <y>4.7749999999</y>
           </point>
         </position>
         <velocity>
@@ -9602,8 +9602,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>6.6174999999</y>
+            <x>-1.75</x>
+            <y>4.4675000000</y>
           </point>
         </position>
         <velocity>
@@ -9622,8 +9622,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>6.2949999999</y>
+            <x>-1.75</x>
+            <y>4.1449999999</y>
           </point>
         </position>
         <velocity>
@@ -9642,8 +9642,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>5.9574999999</y>
+            <x>-1.75</x>
+            <y>3.8074999999</y>
           </point>
         </position>
         <velocity>
@@ -9663,7 +9663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.6049999999</y>
+            <y>3.4549999999</y>
           </point>
         </position>
         <velocity>
@@ -9683,7 +9683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>5.2374999999</y>
+            <y>3.0874999999</y>
           </point>
         </position>
         <velocity>
@@ -9703,7 +9703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>4.8549999999</y>
+            <y>2.7049999999</y>
           </point>
         </position>
         <velocity>
@@ -9722,8 +9722,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.4574999999</y>
+            <x>-1.7499999999</x>
+            <y>2.3074999999</y>
           </point>
         </position>
         <velocity>
@@ -9742,8 +9742,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>4.0449999999</y>
+            <x>-1.7499999999</x>
+            <y>1.8949999999</y>
           </point>
         </position>
         <velocity>
@@ -9762,8 +9762,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>3.6174999999</y>
+            <x>-1.7499999999</x>
+            <y>1.4675000000</y>
           </point>
         </position>
         <velocity>
@@ -9783,7 +9783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>3.1749999999</y>
+            <y>1.0249999999</y>
           </point>
         </position>
         <velocity>
@@ -9803,7 +9803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.7174999999</y>
+            <y>0.5674999999</y>
           </point>
         </position>
         <velocity>
@@ -9823,7 +9823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>2.2449999999</y>
+            <y>0.0949999999</y>
           </point>
         </position>
         <velocity>
@@ -9843,7 +9843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.7574999999</y>
+            <y>-0.3924999999</y>
           </point>
         </position>
         <velocity>
@@ -9863,7 +9863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>1.2549999999</y>
+            <y>-0.8950000000</y>
           </point>
         </position>
         <velocity>
@@ -9883,7 +9883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.7374999999</y>
+            <y>-1.4125000000</y>
           </point>
         </position>
         <velocity>
@@ -9903,7 +9903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>0.2049999999</y>
+            <y>-1.9450000000</y>
           </point>
         </position>
         <velocity>
@@ -9923,7 +9923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.3425000000</y>
+            <y>-2.4925000000</y>
           </point>
         </position>
         <velocity>
@@ -9943,7 +9943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-0.9050000000</y>
+            <y>-3.0550000000</y>
           </point>
         </position>
         <velocity>
@@ -9963,7 +9963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-1.4825000000</y>
+            <y>-3.6325000000</y>
           </point>
         </position>
         <velocity>
@@ -9983,7 +9983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.0750000000</y>
+            <y>-4.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10003,7 +10003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-2.6750000000</y>
+            <y>-4.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10023,7 +10023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.2750000000</y>
+            <y>-5.4249999999</y>
           </point>
         </position>
         <velocity>
@@ -10043,7 +10043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-3.875</y>
+            <y>-6.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10062,8 +10062,8 @@
         </time>
         <position>
           <point>
-            <x>-1.7499999999</x>
-            <y>-4.4750000000</y>
+            <x>-1.75</x>
+            <y>-6.625</y>
           </point>
         </position>
         <velocity>
@@ -10083,7 +10083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.0750000000</y>
+            <y>-7.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10103,7 +10103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-5.6750000000</y>
+            <y>-7.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10122,8 +10122,8 @@
         </time>
         <position>
           <point>
-            <x>-1.75</x>
-            <y>-6.2750000000</y>
+            <x>-1.7499999999</x>
+            <y>-8.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10143,7 +10143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-6.8750000000</y>
+            <y>-9.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10163,7 +10163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-7.4750000000</y>
+            <y>-9.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10183,7 +10183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.0750000000</y>
+            <y>-10.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10203,7 +10203,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-8.6750000000</y>
+            <y>-10.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10223,7 +10223,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.2750000000</y>
+            <y>-11.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10243,7 +10243,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-9.8750000000</y>
+            <y>-12.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10263,7 +10263,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-10.4750000000</y>
+            <y>-12.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10283,7 +10283,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.0750000000</y>
+            <y>-13.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10303,7 +10303,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-11.6750000000</y>
+            <y>-13.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10323,7 +10323,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.2750000000</y>
+            <y>-14.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10343,7 +10343,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-12.8750000000</y>
+            <y>-15.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10363,7 +10363,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-13.4750000000</y>
+            <y>-15.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10383,7 +10383,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.0750000000</y>
+            <y>-16.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10403,7 +10403,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-14.6750000000</y>
+            <y>-16.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10423,7 +10423,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.2750000000</y>
+            <y>-17.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10443,7 +10443,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-15.8750000000</y>
+            <y>-18.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10463,7 +10463,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-16.4750000000</y>
+            <y>-18.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10483,7 +10483,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.0750000000</y>
+            <y>-19.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10503,7 +10503,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-17.6750000000</y>
+            <y>-19.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10523,7 +10523,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.2750000000</y>
+            <y>-20.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10543,7 +10543,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-18.8750000000</y>
+            <y>-21.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10563,7 +10563,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-19.4750000000</y>
+            <y>-21.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10583,7 +10583,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-20.0750000000</y>
+            <y>-22.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10603,7 +10603,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-20.6750000000</y>
+            <y>-22.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10623,7 +10623,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-21.2750000000</y>
+            <y>-23.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10643,7 +10643,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-21.8750000000</y>
+            <y>-24.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10663,7 +10663,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-22.4750000000</y>
+            <y>-24.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10683,7 +10683,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-23.0750000000</y>
+            <y>-25.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10703,7 +10703,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-23.6750000000</y>
+            <y>-25.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10723,7 +10723,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-24.2750000000</y>
+            <y>-26.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10743,7 +10743,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-24.8750000000</y>
+            <y>-27.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10763,7 +10763,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-25.4750000000</y>
+            <y>-27.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10783,7 +10783,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-26.0750000000</y>
+            <y>-28.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10803,7 +10803,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-26.6750000000</y>
+            <y>-28.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10823,7 +10823,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-27.2750000000</y>
+            <y>-29.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10843,7 +10843,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-27.8750000000</y>
+            <y>-30.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10863,7 +10863,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-28.4750000000</y>
+            <y>-30.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10883,7 +10883,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-29.0750000000</y>
+            <y>-31.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -10903,7 +10903,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-29.6750000000</y>
+            <y>-31.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -10923,7 +10923,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.2750000000</y>
+            <y>-32.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -10943,7 +10943,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-30.8750000000</y>
+            <y>-33.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -10963,7 +10963,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-31.4750000000</y>
+            <y>-33.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -10983,7 +10983,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.0750000000</y>
+            <y>-34.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -11003,7 +11003,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-32.6750000000</y>
+            <y>-34.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -11023,7 +11023,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.2750000000</y>
+            <y>-35.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -11043,7 +11043,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-33.8750000000</y>
+            <y>-36.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -11063,7 +11063,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-34.4750000000</y>
+            <y>-36.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -11083,7 +11083,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.0750000000</y>
+            <y>-37.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -11103,7 +11103,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-35.6750000000</y>
+            <y>-37.8250000000</y>
           </point>
         </position>
         <velocity>
@@ -11123,7 +11123,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.2750000000</y>
+            <y>-38.4250000000</y>
           </point>
         </position>
         <velocity>
@@ -11143,7 +11143,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-36.8750000000</y>
+            <y>-39.0250000000</y>
           </point>
         </position>
         <velocity>
@@ -11163,7 +11163,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-37.4750000000</y>
+            <y>-39.6250000000</y>
           </point>
         </position>
         <velocity>
@@ -11183,7 +11183,7 @@
         <position>
           <point>
             <x>-1.7499999999</x>
-            <y>-38.0750000000</y>
+            <y>-40.2250000000</y>
           </point>
         </position>
         <velocity>
@@ -11213,8 +11213,8 @@
       </time>
       <position>
         <point>
-          <x>-4.3999999999</x>
-          <y>39.2</y>
+          <x>-4.0499999999</x>
+          <y>40.0565120184</y>
         </point>
       </position>
       <orientation>
@@ -11240,8 +11240,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>38.7</y>
+            <x>-4.0499999999</x>
+            <y>39.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11260,8 +11260,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>38.2</y>
+            <x>-4.0499999999</x>
+            <y>39.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11280,8 +11280,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>37.7</y>
+            <x>-4.0499999999</x>
+            <y>38.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11300,8 +11300,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>37.2</y>
+            <x>-4.0499999999</x>
+            <y>38.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11320,8 +11320,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>36.7</y>
+            <x>-4.0499999999</x>
+            <y>37.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11340,8 +11340,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>36.2</y>
+            <x>-4.0499999999</x>
+            <y>37.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11360,8 +11360,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>35.7</y>
+            <x>-4.0499999999</x>
+            <y>36.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11380,8 +11380,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>35.2</y>
+            <x>-4.0499999999</x>
+            <y>36.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11400,8 +11400,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>34.7</y>
+            <x>-4.0499999999</x>
+            <y>35.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11420,8 +11420,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>34.2</y>
+            <x>-4.0499999999</x>
+            <y>35.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11440,8 +11440,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>33.7</y>
+            <x>-4.0499999999</x>
+            <y>34.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11460,8 +11460,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>33.2</y>
+            <x>-4.0499999999</x>
+            <y>34.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11480,8 +11480,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>32.7</y>
+            <x>-4.0499999999</x>
+            <y>33.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11500,8 +11500,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>32.2</y>
+            <x>-4.0499999999</x>
+            <y>33.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11520,8 +11520,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>31.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>32.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11540,8 +11540,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>31.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>32.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11560,8 +11560,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>30.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>31.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11580,8 +11580,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>30.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>31.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11600,8 +11600,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>29.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>30.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11620,8 +11620,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>29.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>30.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11640,8 +11640,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>28.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>29.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11660,8 +11660,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>28.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>29.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11680,8 +11680,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>27.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>28.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11700,8 +11700,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>27.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>28.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11720,8 +11720,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>26.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>27.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11740,8 +11740,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>26.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>27.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11760,8 +11760,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>25.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>26.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11780,8 +11780,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>25.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>26.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11800,8 +11800,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>24.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>25.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11820,8 +11820,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>24.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>25.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11840,8 +11840,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>23.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>24.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11860,8 +11860,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>23.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>24.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11880,8 +11880,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>22.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>23.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11900,8 +11900,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>22.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>23.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11920,8 +11920,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>21.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>22.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11940,8 +11940,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>21.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>22.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -11960,8 +11960,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>20.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>21.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -11980,8 +11980,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>20.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>21.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12000,8 +12000,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>19.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>20.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12020,8 +12020,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>19.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>20.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12040,8 +12040,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>18.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>19.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12060,8 +12060,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>18.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>19.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12080,8 +12080,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>17.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>18.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12100,8 +12100,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>17.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>18.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12120,8 +12120,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>16.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>17.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12140,8 +12140,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>16.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>17.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12160,8 +12160,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>15.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>16.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12180,8 +12180,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>15.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>16.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12200,8 +12200,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>14.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>15.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12220,8 +12220,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>14.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>15.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12240,8 +12240,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>13.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>14.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12260,8 +12260,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>13.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>14.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12280,8 +12280,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>12.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>13.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12300,8 +12300,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>12.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>13.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12320,8 +12320,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>11.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>12.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12340,8 +12340,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>11.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>12.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12360,8 +12360,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>10.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>11.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12380,8 +12380,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>10.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>11.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12400,8 +12400,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>9.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>10.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12420,8 +12420,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>9.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>10.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12440,8 +12440,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>8.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>9.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12460,8 +12460,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>8.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>9.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12480,8 +12480,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>7.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>8.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12500,8 +12500,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>7.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>8.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12520,8 +12520,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>6.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>7.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12540,8 +12540,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>6.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>7.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12560,8 +12560,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>5.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>6.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12580,8 +12580,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>5.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>6.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12600,8 +12600,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>4.7000000000</y>
+            <x>-4.0499999999</x>
+            <y>5.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12620,8 +12620,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>4.2000000000</y>
+            <x>-4.0499999999</x>
+            <y>5.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12640,8 +12640,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>3.7000000000</y>
+            <x>-4.0500000000</x>
+            <y>4.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12660,8 +12660,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>3.2000000000</y>
+            <x>-4.0500000000</x>
+            <y>4.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12680,8 +12680,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>2.7000000000</y>
+            <x>-4.0500000000</x>
+            <y>3.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12700,8 +12700,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>2.2000000000</y>
+            <x>-4.0500000000</x>
+            <y>3.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12720,8 +12720,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>1.7000000000</y>
+            <x>-4.0500000000</x>
+            <y>2.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12740,8 +12740,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>1.2000000000</y>
+            <x>-4.0500000000</x>
+            <y>2.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12760,8 +12760,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>0.7000000000</y>
+            <x>-4.0500000000</x>
+            <y>1.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12780,8 +12780,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>0.2000000000</y>
+            <x>-4.0500000000</x>
+            <y>1.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12800,8 +12800,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-0.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>0.5565120184</y>
           </point>
         </position>
         <velocity>
@@ -12820,8 +12820,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-0.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>0.0565120184</y>
           </point>
         </position>
         <velocity>
@@ -12840,8 +12840,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-1.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-0.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -12860,8 +12860,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-1.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-0.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -12880,8 +12880,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-2.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-1.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -12900,8 +12900,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-2.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-1.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -12920,8 +12920,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-3.2999999999</y>
+            <x>-4.05</x>
+            <y>-2.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -12940,8 +12940,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-3.7999999999</y>
+            <x>-4.05</x>
+            <y>-2.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -12960,8 +12960,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-4.2999999999</y>
+            <x>-4.05</x>
+            <y>-3.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -12980,8 +12980,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-4.7999999999</y>
+            <x>-4.05</x>
+            <y>-3.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13000,8 +13000,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-5.2999999999</y>
+            <x>-4.05</x>
+            <y>-4.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13020,8 +13020,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-5.7999999999</y>
+            <x>-4.05</x>
+            <y>-4.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13040,8 +13040,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-6.2999999999</y>
+            <x>-4.05</x>
+            <y>-5.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13060,8 +13060,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-6.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-5.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13080,8 +13080,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-7.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-6.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13100,8 +13100,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-7.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-6.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13120,8 +13120,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-8.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-7.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13140,8 +13140,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-8.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-7.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13160,8 +13160,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-9.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-8.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13180,8 +13180,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-9.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-8.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13200,8 +13200,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-10.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-9.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13220,8 +13220,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-10.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-9.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13240,8 +13240,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-11.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-10.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13260,8 +13260,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-11.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-10.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13280,8 +13280,8 @@
         </time>
         <position>
           <point>
-            <x>-4.4</x>
-            <y>-12.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-11.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13300,8 +13300,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-12.7999999999</y>
+            <x>-4.0500000000</x>
+            <y>-11.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13320,8 +13320,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-13.2999999999</y>
+            <x>-4.0500000000</x>
+            <y>-12.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13340,8 +13340,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-13.7999999999</y>
+            <x>-4.05</x>
+            <y>-12.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13360,8 +13360,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-14.2999999999</y>
+            <x>-4.05</x>
+            <y>-13.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13380,8 +13380,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-14.7999999999</y>
+            <x>-4.05</x>
+            <y>-13.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13400,8 +13400,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-15.2999999999</y>
+            <x>-4.05</x>
+            <y>-14.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13420,8 +13420,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-15.7999999999</y>
+            <x>-4.05</x>
+            <y>-14.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13440,8 +13440,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-16.2999999999</y>
+            <x>-4.05</x>
+            <y>-15.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13460,8 +13460,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-16.7999999999</y>
+            <x>-4.05</x>
+            <y>-15.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13480,8 +13480,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-17.2999999999</y>
+            <x>-4.05</x>
+            <y>-16.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13500,8 +13500,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-17.7999999999</y>
+            <x>-4.05</x>
+            <y>-16.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13520,8 +13520,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-18.2999999999</y>
+            <x>-4.05</x>
+            <y>-17.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13540,8 +13540,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-18.7999999999</y>
+            <x>-4.05</x>
+            <y>-17.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13560,8 +13560,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-19.2999999999</y>
+            <x>-4.05</x>
+            <y>-18.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13580,8 +13580,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-19.7999999999</y>
+            <x>-4.05</x>
+            <y>-18.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13600,8 +13600,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-20.2999999999</y>
+            <x>-4.05</x>
+            <y>-19.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13620,8 +13620,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-20.7999999999</y>
+            <x>-4.05</x>
+            <y>-19.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13640,8 +13640,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-21.2999999999</y>
+            <x>-4.05</x>
+            <y>-20.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13660,8 +13660,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-21.7999999999</y>
+            <x>-4.05</x>
+            <y>-20.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13680,8 +13680,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-22.2999999999</y>
+            <x>-4.05</x>
+            <y>-21.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13700,8 +13700,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-22.7999999999</y>
+            <x>-4.05</x>
+            <y>-21.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13720,8 +13720,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-23.2999999999</y>
+            <x>-4.05</x>
+            <y>-22.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13740,8 +13740,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-23.7999999999</y>
+            <x>-4.05</x>
+            <y>-22.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13760,8 +13760,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-24.2999999999</y>
+            <x>-4.05</x>
+            <y>-23.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13780,8 +13780,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-24.7999999999</y>
+            <x>-4.05</x>
+            <y>-23.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13800,8 +13800,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-25.2999999999</y>
+            <x>-4.05</x>
+            <y>-24.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13820,8 +13820,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-25.7999999999</y>
+            <x>-4.05</x>
+            <y>-24.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13840,8 +13840,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-26.2999999999</y>
+            <x>-4.05</x>
+            <y>-25.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13860,8 +13860,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-26.7999999999</y>
+            <x>-4.05</x>
+            <y>-25.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13880,8 +13880,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-27.2999999999</y>
+            <x>-4.05</x>
+            <y>-26.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13900,8 +13900,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-27.7999999999</y>
+            <x>-4.0499999999</x>
+            <y>-26.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13920,8 +13920,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-28.2999999999</y>
+            <x>-4.0499999999</x>
+            <y>-27.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13940,8 +13940,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-28.7999999999</y>
+            <x>-4.0499999999</x>
+            <y>-27.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -13960,8 +13960,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-29.2999999999</y>
+            <x>-4.0499999999</x>
+            <y>-28.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -13980,8 +13980,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-29.7999999999</y>
+            <x>-4.0499999999</x>
+            <y>-28.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14000,8 +14000,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-30.2999999999</y>
+            <x>-4.0499999999</x>
+            <y>-29.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14020,8 +14020,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-30.7999999999</y>
+            <x>-4.0499999999</x>
+            <y>-29.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14040,8 +14040,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-31.2999999999</y>
+            <x>-4.0499999999</x>
+            <y>-30.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14060,8 +14060,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-31.7999999999</y>
+            <x>-4.0499999999</x>
+            <y>-30.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14080,8 +14080,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-32.3</y>
+            <x>-4.0499999999</x>
+            <y>-31.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14100,8 +14100,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-32.8</y>
+            <x>-4.0499999999</x>
+            <y>-31.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14120,8 +14120,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-33.3</y>
+            <x>-4.0499999999</x>
+            <y>-32.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14140,8 +14140,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-33.8</y>
+            <x>-4.0499999999</x>
+            <y>-32.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14160,8 +14160,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-34.3</y>
+            <x>-4.0499999999</x>
+            <y>-33.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14180,8 +14180,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-34.8</y>
+            <x>-4.0499999999</x>
+            <y>-33.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14200,8 +14200,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-35.3</y>
+            <x>-4.0499999999</x>
+            <y>-34.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14220,8 +14220,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-35.8</y>
+            <x>-4.0499999999</x>
+            <y>-34.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14240,8 +14240,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-36.3</y>
+            <x>-4.0499999999</x>
+            <y>-35.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14260,8 +14260,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-36.8</y>
+            <x>-4.0499999999</x>
+            <y>-35.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14280,8 +14280,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-37.3</y>
+            <x>-4.0499999999</x>
+            <y>-36.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14300,8 +14300,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-37.8</y>
+            <x>-4.0499999999</x>
+            <y>-36.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14320,8 +14320,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-38.3</y>
+            <x>-4.0499999999</x>
+            <y>-37.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14340,8 +14340,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-38.8</y>
+            <x>-4.0499999999</x>
+            <y>-37.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14360,8 +14360,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-39.3</y>
+            <x>-4.0499999999</x>
+            <y>-38.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14380,8 +14380,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-39.8</y>
+            <x>-4.0499999999</x>
+            <y>-38.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14400,8 +14400,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-40.3</y>
+            <x>-4.0499999999</x>
+            <y>-39.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14420,8 +14420,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-40.8</y>
+            <x>-4.0499999999</x>
+            <y>-39.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14440,8 +14440,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-41.3</y>
+            <x>-4.0499999999</x>
+            <y>-40.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14460,8 +14460,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-41.8</y>
+            <x>-4.0499999999</x>
+            <y>-40.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14480,8 +14480,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-42.3</y>
+            <x>-4.0499999999</x>
+            <y>-41.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14500,8 +14500,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-42.8</y>
+            <x>-4.0499999999</x>
+            <y>-41.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14520,8 +14520,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-43.3</y>
+            <x>-4.0499999999</x>
+            <y>-42.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14540,8 +14540,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-43.8</y>
+            <x>-4.0499999999</x>
+            <y>-42.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14560,8 +14560,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-44.3</y>
+            <x>-4.0499999999</x>
+            <y>-43.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14580,8 +14580,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-44.8</y>
+            <x>-4.0499999999</x>
+            <y>-43.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14600,8 +14600,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-45.3</y>
+            <x>-4.0499999999</x>
+            <y>-44.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14620,8 +14620,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-45.8</y>
+            <x>-4.0499999999</x>
+            <y>-44.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14640,8 +14640,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-46.3</y>
+            <x>-4.0499999999</x>
+            <y>-45.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14660,8 +14660,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-46.8</y>
+            <x>-4.0499999999</x>
+            <y>-45.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14680,8 +14680,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-47.3</y>
+            <x>-4.0499999999</x>
+            <y>-46.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14700,8 +14700,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-47.8</y>
+            <x>-4.0499999999</x>
+            <y>-46.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14720,8 +14720,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-48.3</y>
+            <x>-4.0499999999</x>
+            <y>-47.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14740,8 +14740,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-48.8</y>
+            <x>-4.0499999999</x>
+            <y>-47.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14760,8 +14760,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-49.3</y>
+            <x>-4.0499999999</x>
+            <y>-48.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14780,8 +14780,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-49.8</y>
+            <x>-4.0499999999</x>
+            <y>-48.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14800,8 +14800,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-50.3</y>
+            <x>-4.0499999999</x>
+            <y>-49.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14820,8 +14820,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-50.8</y>
+            <x>-4.0499999999</x>
+            <y>-49.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14840,8 +14840,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-51.3</y>
+            <x>-4.0499999999</x>
+            <y>-50.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14860,8 +14860,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-51.8</y>
+            <x>-4.0499999999</x>
+            <y>-50.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14880,8 +14880,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-52.3</y>
+            <x>-4.0499999999</x>
+            <y>-51.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14900,8 +14900,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-52.8</y>
+            <x>-4.0499999999</x>
+            <y>-51.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14920,8 +14920,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-53.3</y>
+            <x>-4.0499999999</x>
+            <y>-52.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14940,8 +14940,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-53.8</y>
+            <x>-4.0499999999</x>
+            <y>-52.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -14960,8 +14960,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-54.3</y>
+            <x>-4.0499999999</x>
+            <y>-53.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -14980,8 +14980,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-54.8</y>
+            <x>-4.0499999999</x>
+            <y>-53.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15000,8 +15000,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-55.3</y>
+            <x>-4.0499999999</x>
+            <y>-54.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15020,8 +15020,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-55.8</y>
+            <x>-4.0499999999</x>
+            <y>-54.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15040,8 +15040,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-56.3</y>
+            <x>-4.0499999999</x>
+            <y>-55.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15060,8 +15060,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-56.8</y>
+            <x>-4.0499999999</x>
+            <y>-55.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15080,8 +15080,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-57.3</y>
+            <x>-4.0499999999</x>
+            <y>-56.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15100,8 +15100,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-57.8</y>
+            <x>-4.0499999999</x>
+            <y>-56.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15120,8 +15120,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-58.3</y>
+            <x>-4.0499999999</x>
+            <y>-57.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15140,8 +15140,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-58.8</y>
+            <x>-4.0499999999</x>
+            <y>-57.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15160,8 +15160,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-59.3</y>
+            <x>-4.0499999999</x>
+            <y>-58.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15180,8 +15180,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-59.8</y>
+            <x>-4.0499999999</x>
+            <y>-58.9434879815</y>
           </point>
         </position>
         <velocity>
@@ -15200,8 +15200,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-60.3</y>
+            <x>-4.0499999999</x>
+            <y>-59.4434879815</y>
           </point>
         </position>
         <velocity>
@@ -15220,8 +15220,8 @@
         </time>
         <position>
           <point>
-            <x>-4.3999999999</x>
-            <y>-60.8</y>
+            <x>-4.0499999999</x>
+            <y>-59.9434879815</y>
           </point>
         </position>
         <velocity>

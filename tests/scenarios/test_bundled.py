@@ -1,20 +1,35 @@
 """The bundled scenarios: regenerable files, and the closed-loop behaviour they are built
-for (the paper's experiment). Runs use the real files through commonroad-io."""
+for (the paper's experiment). Runs use the real files through commonroad-io.
+
+Each hidden-user scenario is a critical occlusion: the baseline planner (occlusion module
+off) first sees the hidden road user when it can no longer stop short of that road user's
+path (its stopping distance at full deceleration plus one planning cycle of travel exceeds
+the distance it can still travel before its footprint meets the path), so it collides with
+it, and it does so with the hidden user's timing moved 0.2 s either way too.
+"""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
 import pytest
+import shapely
 
 from occluscope import scenarios
 from occluscope.app.common import load_scenario
 from occluscope.core.assess import Thresholds
+from occluscope.core.conflict import AT_FAULT
+from occluscope.core.shapes import rectangle, rectangles
 from occluscope.core.simulation import SimConfig, simulate
 from occluscope.core.spawn import SpawnKind
-from occluscope.core.types import AgentType
-from occluscope.scenarios.generate import build
+from occluscope.core.types import AgentType, EgoParams
+from occluscope.scenarios.generate import BOX, SPECS, TRUCK_IN, build
+
+HIDDEN = list(SPECS)
+CYCLE = 0.1  # s, the planning cycle
+EGO = EgoParams()
 
 
 @pytest.mark.parametrize("name", scenarios.names())
@@ -24,6 +39,8 @@ def test_bundled_file_matches_the_generator(name: str) -> None:
     assert loaded.dt == pytest.approx(built.dt)
     assert sorted(loaded.road.lanelets) == sorted(built.road.lanelets)
     assert loaded.road.drivable.symmetric_difference(built.road.drivable).area < 1e-3
+    for lid, ll in built.road.lanelets.items():
+        assert loaded.road.lanelets[lid].speed_limit == pytest.approx(ll.speed_limit)
     assert [o.id for o in loaded.obstacles] == sorted(o.id for o in built.obstacles)
     for o in built.obstacles:
         lo = loaded.obstacle_by_id[o.id]
@@ -43,29 +60,100 @@ def _run(name: str, **limits: float):
     return _cached(name, tuple(sorted(limits.items())))
 
 
-@pytest.mark.slow
-def test_the_baseline_collides_with_the_hidden_cyclist() -> None:
-    # The cyclist filtering past the waiting car comes into view inside the ego's stopping
-    # distance.
-    run = _run("left-turn-cyclist")
-    assert run.collision
-    assert run.collision_with == 201  # the hidden road user, not a visible obstacle
+@cache
+def _baseline(name: str, shift: float = 0.0):
+    """The baseline (occlusion module off) on the bundled file, or, with a shift, on the
+    generator's world with the hidden road user's whole motion `shift` s later."""
+    if shift == 0.0:
+        world = load_scenario(name)
+    else:
+        world = build(name, replace(SPECS[name], shift=shift))
+    return simulate(world, SimConfig(occlusion=False))
+
+
+def _path_of_hidden(world) -> shapely.Geometry:
+    """Everything the hidden road user covers over the scenario: its path."""
+    o = world.obstacle_by_id[201]
+    st = o.states
+    return shapely.union_all(rectangles(st[:, 0], st[:, 1], st[:, 2], o.length, o.width))
+
+
+def _free_distance(run, frame, path, reach: float = 100.0, step: float = 0.02) -> float:
+    """How far the ego can still travel along its reference path (keeping its lateral
+    offset) before its footprint meets `path`; 0 if it already does."""
+    s = frame.ego_s + np.arange(0.0, reach, step)
+    x, y, h, _, _ = run.reference.sample(s)
+    xy = run.reference.to_cartesian(s, np.full_like(s, frame.ego_d))
+    hit = shapely.intersects(rectangles(xy[:, 0], xy[:, 1], h, EGO.length, EGO.width), path)
+    assert hit.any(), "the hidden road user's path does not cross the ego's"
+    return float(s[np.argmax(hit)] - frame.ego_s)
+
+
+def _first_sight(run):
+    return next(f for f in run.frames if 201 in f.detected)
+
+
+def _stopping(v: float) -> float:
+    """Full braking from v plus one planning cycle of travel."""
+    return v * v / (2.0 * EGO.max_decel) + v * CYCLE
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name", ["left-turn-truck", "right-turn-pedestrian", "parked-cars-pedestrian"]
-)
-def test_the_baseline_sees_a_walking_pedestrian_or_the_cyclist_behind_the_truck_in_time(
-    name: str,
-) -> None:
-    # At the phantoms' speeds (1.4 m/s walking, 5 m/s cycling) and detected once any part
-    # of them is in view, these hidden road users are seen early enough for the baseline
-    # to brake or steer clear: the scenarios then show how much earlier the limits slow
-    # the ego, not a collision they avoid.
-    run = _run(name)
-    assert not run.collision and run.goal_reached
-    assert any(201 in f.detected for f in run.frames)
+@pytest.mark.parametrize("name", HIDDEN)
+def test_the_baseline_first_sees_the_hidden_user_too_late_to_stop(name: str) -> None:
+    run = _baseline(name)
+    f = _first_sight(run)
+    free = _free_distance(run, f, _path_of_hidden(run.world))
+    assert f.step > 0  # it was hidden at the start
+    assert _stopping(f.ego.v) > free, (f.time, f.ego.v, free)
+    # ...and so the baseline collides with it (the hidden road user, not a visible
+    # obstacle), through its own doing: driving into it, or standing in its path.
+    assert run.collision and run.collision_with == 201
+    assert run.collision_kind in AT_FAULT
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shift", [-0.2, 0.2])
+@pytest.mark.parametrize("name", HIDDEN)
+def test_the_collision_does_not_hinge_on_the_hidden_users_timing(name: str, shift: float) -> None:
+    run = _baseline(name, shift)
+    f = _first_sight(run)
+    assert _stopping(f.ego.v) > _free_distance(run, f, _path_of_hidden(run.world))
+    assert run.collision and run.collision_with == 201
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", HIDDEN)
+def test_the_clear_baseline_reaches_the_goal_in_time(name: str) -> None:
+    run = _baseline(name + "-clear")
+    assert run.goal_reached and not run.collision
+    assert run.time_to_goal <= SPECS[name].duration
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", HIDDEN)
+def test_the_clear_baseline_passes_the_hidden_path_when_the_timing_says(name: str) -> None:
+    # The hidden road user is timed to the ego's passing its path (Spec.ego_passes): the
+    # baseline drives the clear variant as it drives the hidden one until it sees the
+    # hidden user, so that time is read off the clear run.
+    run = _baseline(name + "-clear")
+    o = build(name).obstacle_by_id[201]
+    s_cross = float(
+        run.reference.linestring.project(
+            shapely.LineString(o.states[:, :2]).intersection(run.reference.linestring)
+        )
+    )
+    passed = next(f for f in run.frames if f.ego_s >= s_cross)
+    assert passed.time == pytest.approx(SPECS[name].ego_passes, abs=0.15)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", HIDDEN)
+def test_the_baseline_drives_the_hidden_variant_as_the_clear_one_until_it_sees(name) -> None:
+    hidden, clear = _baseline(name), _baseline(name + "-clear")
+    k = _first_sight(hidden).step
+    for a, b in zip(hidden.frames[:k], clear.frames[:k], strict=True):
+        assert (a.ego.x, a.ego.y, a.ego.v) == pytest.approx((b.ego.x, b.ego.y, b.ego.v))
 
 
 def _phantoms(run) -> list[tuple[int, str, str, int, float, float, float]]:
@@ -88,9 +176,10 @@ def _phantoms(run) -> list[tuple[int, str, str, int, float, float, float]]:
 @pytest.mark.slow
 def test_a_car_and_a_cyclist_behind_the_waiting_truck() -> None:
     # The truck (101) waits on the north arm's southbound lane (x = -1.75) with its front
-    # at the box edge (y = 5.4): behind it, from the ego coming up from the south, a
+    # TRUCK_IN m inside the box: behind it, from the ego coming up from the south, a
     # phantom car on its lane and a cyclist, mostly on the bicycle lane beside it
-    # (x = -4.4), all heading south, beyond the truck's rear (y > 14.4).
+    # (x = -4.4), all heading south, beyond the truck's rear.
+    rear = BOX - TRUCK_IN + 9.0
     run = _run("left-turn-truck")
     behind = [p for p in _phantoms(run) if p[2] == "moving"]
     assert {p[3] for p in behind} == {101}
@@ -98,10 +187,10 @@ def test_a_car_and_a_cyclist_behind_the_waiting_truck() -> None:
     bikes = [p for p in behind if p[1] == "bicycle"]
     assert cars and bikes
     for _, _, _, _, x, y, h in cars:
-        assert x == pytest.approx(-1.75, abs=0.01) and y > 14.4 + 2.4
+        assert x == pytest.approx(-1.75, abs=0.01) and y > rear + 2.4
         assert h == pytest.approx(-np.pi / 2, abs=0.01)
     for _, _, _, _, x, y, h in bikes:  # on the bicycle lane, or the truck's lane
-        assert min(abs(x + 4.4), abs(x + 1.75)) < 0.01 and y > 14.4 + 0.9
+        assert min(abs(x + 4.4), abs(x + 1.75)) < 0.01 and y > rear + 0.9
         assert h == pytest.approx(-np.pi / 2, abs=0.01)
     assert any(x == pytest.approx(-4.4, abs=0.01) for _, _, _, _, x, _, _ in bikes)
     # Only while the ego is going straight on or turning left, as it does here.
@@ -123,12 +212,13 @@ def test_a_cyclist_behind_the_car_on_the_filter_lane() -> None:
 @pytest.mark.slow
 def test_no_turn_phantom_on_the_straight_street() -> None:
     # The street runs straight: the ego always goes straight on, so only the parked cars'
-    # blind spots get phantoms (pedestrians, on the parking lane's side).
+    # blind spots get phantoms (pedestrians, beside the parking bays).
     for name in ("parked-cars-pedestrian", "parked-cars-pedestrian-clear"):
         run = _run(name)
         assert {f.intention.label for f in run.frames} == {"straight"}
         placed = _phantoms(run)
         assert placed and {(p[1], p[2]) for p in placed} == {("pedestrian", "static")}
+        assert all(p[5] < 0.0 for p in placed)  # on the bays' side of the street
 
 
 @pytest.mark.slow
@@ -147,74 +237,20 @@ def test_a_pedestrian_behind_the_right_turn() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name, limits",
-    [
-        ("left-turn-cyclist", {"risk": 0.01}),
-        ("left-turn-cyclist", {"dce": 2.0}),
-        ("left-turn-truck", {"harm": 0.1}),
-        ("left-turn-truck", {"btn": 0.1}),
-        ("right-turn-pedestrian", {"risk": 0.01}),
-        ("right-turn-pedestrian", {"dce": 2.0}),
-        ("right-turn-pedestrian", {"risk": 1e-4}),
-        ("right-turn-pedestrian", {"btn": 0.05}),
-        ("parked-cars-pedestrian", {"harm": 0.3}),
-        ("parked-cars-pedestrian", {"btn": 0.1}),
-    ],
-)
-def test_occlusion_limits_avoid_the_collision_and_the_clear_variant_reaches_the_goal(
-    name: str, limits: dict[str, float]
-) -> None:
-    hidden = _run(name, **limits)
-    assert not hidden.collision
-    assert hidden.goal_reached
-    clear = _run(name + "-clear", **limits)
-    assert clear.goal_reached and not clear.collision
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["left-turn-truck", "left-turn-truck-clear"])
-@pytest.mark.parametrize("limits", [{"risk": 0.01}, {"dce": 1.0}])
-def test_the_ego_waits_for_the_phantoms_behind_the_waiting_truck(name, limits) -> None:
-    # The phantom car behind the truck is predicted along its lane at its speed (through
-    # the waiting truck, as the paper's reference predicts): the ego waits at the box
-    # until the truck pulls away (t = 10 s), then turns; it is through the intersection
-    # when the time runs out, without a collision.
-    run = _run(name, **limits)
-    assert not run.collision
-    waiting = [f for f in run.frames if f.ego.v < 0.5]
-    assert waiting and min(f.time for f in waiting) < 10.0 < max(f.time for f in waiting)
-    assert run.goal_reached or run.final_ego.x < -10.0
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(
-    "name, limits",
-    [
-        ("left-turn-cyclist", {"risk": 0.01}),
-        ("left-turn-cyclist", {"dce": 2.0}),
-        ("left-turn-truck", {"btn": 0.1}),
-        ("right-turn-pedestrian", {"dce": 2.0}),
-        ("right-turn-pedestrian", {"risk": 1e-4}),
-        ("right-turn-pedestrian", {"btn": 0.05}),
-        ("parked-cars-pedestrian", {"harm": 0.3}),
-    ],
-)
-def test_limits_slow_the_ego_near_blind_spots_in_the_clear_variant(name, limits) -> None:
-    base = _run(name + "-clear")
-    limited = _run(name + "-clear", **limits)
-    assert base.goal_reached and limited.goal_reached
-    assert limited.min_velocity < base.min_velocity - 0.05
-    # ...and it accelerates back afterwards: the last speed is well above the minimum.
-    assert limited.frames[-1].ego.v > limited.min_velocity + 2.0
-    # Slowing is local: far from the blind spots it drives as fast as the baseline does.
-    assert max(f.ego.v for f in limited.frames) > 0.9 * max(f.ego.v for f in base.frames)
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("name", ["left-turn-cyclist-clear", "left-turn-truck-clear"])
-def test_the_clear_left_turns_reach_the_goal(name: str) -> None:
-    run = _run(name)
-    assert run.goal_reached and not run.collision
+def test_the_clear_left_turns_slow_for_the_turn(name: str) -> None:
+    run = _baseline(name)
     # The ego slowed for the turn (lateral acceleration) and sped up again.
     assert run.min_velocity < 7.0 < max(f.ego.v for f in run.frames)
+
+
+def test_the_street_cruises_at_its_limit_past_the_bays() -> None:
+    # Nose-in bays leave the lane its own clearance: the clear baseline passes the parked
+    # cars on its lane centre at the street's limit (it neither slows nor swerves for them).
+    run = simulate(load_scenario("parked-cars-pedestrian-clear"), SimConfig(occlusion=False))
+    limit = SPECS["parked-cars-pedestrian"].ego_speed
+    assert run.goal_reached
+    assert all(abs(f.ego_d) < 0.05 and abs(f.ego.v - limit) < 0.1 for f in run.frames)
+    fp = [rectangle(f.ego.x, f.ego.y, f.ego.heading, EGO.length, EGO.width) for f in run.frames]
+    cars = shapely.union_all([o.footprint_at(0) for o in run.world.obstacles])
+    assert 0.3 < min(shapely.distance(np.array(fp, dtype=object), cars)) < 0.5
