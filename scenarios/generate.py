@@ -127,7 +127,7 @@ def intersection(
 STREET_LANE = 2.5  # a narrow residential street: 5 m between the kerb lines
 STREET_LIMIT = 20 / 3.6  # m/s, its speed limit (a 20 km/h zone)
 BAY = 5.0  # depth of the nose-in parking bays on its right
-BAY_PITCH = 2.5  # one bay: a 1.8 m wide car and a 0.7 m gap to the next
+BAY_PITCH = 3.0  # one bay: a 1.8 m wide car and a 1.2 m gap to the next
 BAY_GAP = 0.05  # the parked cars' rears stand this far behind the lane edge
 
 
@@ -478,7 +478,7 @@ def right_turn_pedestrian(spec: Spec, hidden: bool) -> World:
 
 def parked_cars_pedestrian(spec: Spec, hidden: bool) -> World:
     """A narrow street (20 km/h) lined on the right with cars parked nose-in, their rears
-    BAY_GAP behind the lane edge with 0.7 m between two; a pedestrian waits on the
+    BAY_GAP behind the lane edge with 1.2 m between two; a pedestrian waits on the
     sidewalk behind the bays, then walks out between two of them (right beside the nearer
     one, x = PED_X) and across the street. The nearer car hides it until it is about at
     the lane edge, 0.4 m from the ego's side: the ego's front is then about at its path,

@@ -2046,7 +2046,7 @@
       </time>
       <position>
         <point>
-          <x>32.5</x>
+          <x>33.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2082,7 +2082,7 @@
       </time>
       <position>
         <point>
-          <x>35.0</x>
+          <x>36.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2118,7 +2118,7 @@
       </time>
       <position>
         <point>
-          <x>37.5</x>
+          <x>39.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2154,7 +2154,7 @@
       </time>
       <position>
         <point>
-          <x>40.0</x>
+          <x>42.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2190,7 +2190,7 @@
       </time>
       <position>
         <point>
-          <x>42.5</x>
+          <x>45.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2226,7 +2226,7 @@
       </time>
       <position>
         <point>
-          <x>45.0</x>
+          <x>48.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2262,7 +2262,7 @@
       </time>
       <position>
         <point>
-          <x>47.5</x>
+          <x>51.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2298,7 +2298,7 @@
       </time>
       <position>
         <point>
-          <x>50.0</x>
+          <x>54.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2334,7 +2334,7 @@
       </time>
       <position>
         <point>
-          <x>52.5</x>
+          <x>57.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2370,7 +2370,7 @@
       </time>
       <position>
         <point>
-          <x>55.0</x>
+          <x>60.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2406,7 +2406,7 @@
       </time>
       <position>
         <point>
-          <x>57.5</x>
+          <x>63.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2442,7 +2442,7 @@
       </time>
       <position>
         <point>
-          <x>60.0</x>
+          <x>66.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2478,7 +2478,7 @@
       </time>
       <position>
         <point>
-          <x>62.5</x>
+          <x>69.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2514,7 +2514,7 @@
       </time>
       <position>
         <point>
-          <x>65.0</x>
+          <x>72.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2550,7 +2550,7 @@
       </time>
       <position>
         <point>
-          <x>67.5</x>
+          <x>75.0</x>
           <y>-3.55</y>
         </point>
       </position>

@@ -2046,7 +2046,7 @@
       </time>
       <position>
         <point>
-          <x>32.5</x>
+          <x>33.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2082,7 +2082,7 @@
       </time>
       <position>
         <point>
-          <x>35.0</x>
+          <x>36.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2118,7 +2118,7 @@
       </time>
       <position>
         <point>
-          <x>37.5</x>
+          <x>39.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2154,7 +2154,7 @@
       </time>
       <position>
         <point>
-          <x>40.0</x>
+          <x>42.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2190,7 +2190,7 @@
       </time>
       <position>
         <point>
-          <x>42.5</x>
+          <x>45.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2226,7 +2226,7 @@
       </time>
       <position>
         <point>
-          <x>45.0</x>
+          <x>48.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2262,7 +2262,7 @@
       </time>
       <position>
         <point>
-          <x>47.5</x>
+          <x>51.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2298,7 +2298,7 @@
       </time>
       <position>
         <point>
-          <x>50.0</x>
+          <x>54.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2334,7 +2334,7 @@
       </time>
       <position>
         <point>
-          <x>52.5</x>
+          <x>57.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2370,7 +2370,7 @@
       </time>
       <position>
         <point>
-          <x>55.0</x>
+          <x>60.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2406,7 +2406,7 @@
       </time>
       <position>
         <point>
-          <x>57.5</x>
+          <x>63.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2442,7 +2442,7 @@
       </time>
       <position>
         <point>
-          <x>60.0</x>
+          <x>66.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2478,7 +2478,7 @@
       </time>
       <position>
         <point>
-          <x>62.5</x>
+          <x>69.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2514,7 +2514,7 @@
       </time>
       <position>
         <point>
-          <x>65.0</x>
+          <x>72.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2550,7 +2550,7 @@
       </time>
       <position>
         <point>
-          <x>67.5</x>
+          <x>75.0</x>
           <y>-3.55</y>
         </point>
       </position>
@@ -2586,7 +2586,7 @@
       </time>
       <position>
         <point>
-          <x>51.1999999999</x>
+          <x>55.1999999999</x>
           <y>-6.75</y>
         </point>
       </position>
@@ -2613,7 +2613,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2633,7 +2633,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2653,7 +2653,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2673,7 +2673,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2693,7 +2693,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2713,7 +2713,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2733,7 +2733,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2753,7 +2753,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2773,7 +2773,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2793,7 +2793,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2813,7 +2813,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2833,7 +2833,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2853,7 +2853,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2873,7 +2873,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2893,7 +2893,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2913,7 +2913,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2933,7 +2933,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2953,7 +2953,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2973,7 +2973,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -2993,7 +2993,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3013,7 +3013,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3033,7 +3033,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3053,7 +3053,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3073,7 +3073,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3093,7 +3093,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3113,7 +3113,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3133,7 +3133,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3153,7 +3153,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3173,7 +3173,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3193,7 +3193,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3213,7 +3213,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3233,7 +3233,7 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3253,7 +3253,167 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>34</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>35</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>36</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>37</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>38</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>39</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>40</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
+            <y>-6.75</y>
+          </point>
+        </position>
+        <velocity>
+          <exact>0.0</exact>
+        </velocity>
+        <orientation>
+          <exact>1.5707963267</exact>
+        </orientation>
+        <acceleration>
+          <exact>0.0</exact>
+        </acceleration>
+      </state>
+      <state>
+        <time>
+          <exact>41</exact>
+        </time>
+        <position>
+          <point>
+            <x>55.1999999999</x>
             <y>-6.75</y>
           </point>
         </position>
@@ -3269,11 +3429,11 @@
       </state>
       <state>
         <time>
-          <exact>34</exact>
+          <exact>42</exact>
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
+            <x>55.1999999999</x>
             <y>-6.68</y>
           </point>
         </position>
@@ -3289,172 +3449,12 @@
       </state>
       <state>
         <time>
-          <exact>35</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-6.54</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>36</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-6.4</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>37</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-6.26</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>38</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-6.12</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>39</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-5.98</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>40</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-5.84</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>41</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-5.7</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
-          <exact>42</exact>
-        </time>
-        <position>
-          <point>
-            <x>51.1999999999</x>
-            <y>-5.5600000000</y>
-          </point>
-        </position>
-        <velocity>
-          <exact>1.4</exact>
-        </velocity>
-        <orientation>
-          <exact>1.5707963267</exact>
-        </orientation>
-        <acceleration>
-          <exact>0.0</exact>
-        </acceleration>
-      </state>
-      <state>
-        <time>
           <exact>43</exact>
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-5.42</y>
+            <x>55.1999999999</x>
+            <y>-6.54</y>
           </point>
         </position>
         <velocity>
@@ -3473,8 +3473,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-5.28</y>
+            <x>55.1999999999</x>
+            <y>-6.4</y>
           </point>
         </position>
         <velocity>
@@ -3493,8 +3493,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-5.1400000000</y>
+            <x>55.1999999999</x>
+            <y>-6.26</y>
           </point>
         </position>
         <velocity>
@@ -3513,8 +3513,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-5.0</y>
+            <x>55.1999999999</x>
+            <y>-6.12</y>
           </point>
         </position>
         <velocity>
@@ -3533,8 +3533,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.86</y>
+            <x>55.1999999999</x>
+            <y>-5.98</y>
           </point>
         </position>
         <velocity>
@@ -3553,8 +3553,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.7200000000</y>
+            <x>55.1999999999</x>
+            <y>-5.84</y>
           </point>
         </position>
         <velocity>
@@ -3573,8 +3573,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.58</y>
+            <x>55.1999999999</x>
+            <y>-5.7</y>
           </point>
         </position>
         <velocity>
@@ -3593,8 +3593,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.44</y>
+            <x>55.1999999999</x>
+            <y>-5.5600000000</y>
           </point>
         </position>
         <velocity>
@@ -3613,8 +3613,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.3000000000</y>
+            <x>55.1999999999</x>
+            <y>-5.42</y>
           </point>
         </position>
         <velocity>
@@ -3633,8 +3633,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.16</y>
+            <x>55.1999999999</x>
+            <y>-5.28</y>
           </point>
         </position>
         <velocity>
@@ -3653,8 +3653,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-4.02</y>
+            <x>55.1999999999</x>
+            <y>-5.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -3673,8 +3673,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.88</y>
+            <x>55.1999999999</x>
+            <y>-5.0</y>
           </point>
         </position>
         <velocity>
@@ -3693,8 +3693,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.7399999999</y>
+            <x>55.1999999999</x>
+            <y>-4.86</y>
           </point>
         </position>
         <velocity>
@@ -3713,8 +3713,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.5999999999</y>
+            <x>55.1999999999</x>
+            <y>-4.7200000000</y>
           </point>
         </position>
         <velocity>
@@ -3733,8 +3733,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.4599999999</y>
+            <x>55.1999999999</x>
+            <y>-4.58</y>
           </point>
         </position>
         <velocity>
@@ -3753,8 +3753,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.3199999999</y>
+            <x>55.1999999999</x>
+            <y>-4.44</y>
           </point>
         </position>
         <velocity>
@@ -3773,8 +3773,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.1799999999</y>
+            <x>55.1999999999</x>
+            <y>-4.3000000000</y>
           </point>
         </position>
         <velocity>
@@ -3793,8 +3793,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-3.0399999999</y>
+            <x>55.1999999999</x>
+            <y>-4.16</y>
           </point>
         </position>
         <velocity>
@@ -3813,8 +3813,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.8999999999</y>
+            <x>55.1999999999</x>
+            <y>-4.02</y>
           </point>
         </position>
         <velocity>
@@ -3833,8 +3833,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.7599999999</y>
+            <x>55.1999999999</x>
+            <y>-3.88</y>
           </point>
         </position>
         <velocity>
@@ -3853,8 +3853,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.6199999999</y>
+            <x>55.1999999999</x>
+            <y>-3.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -3873,8 +3873,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.4799999999</y>
+            <x>55.1999999999</x>
+            <y>-3.5999999999</y>
           </point>
         </position>
         <velocity>
@@ -3893,8 +3893,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.34</y>
+            <x>55.1999999999</x>
+            <y>-3.4599999999</y>
           </point>
         </position>
         <velocity>
@@ -3913,8 +3913,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.2</y>
+            <x>55.1999999999</x>
+            <y>-3.3199999999</y>
           </point>
         </position>
         <velocity>
@@ -3933,8 +3933,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-2.0600000000</y>
+            <x>55.1999999999</x>
+            <y>-3.1799999999</y>
           </point>
         </position>
         <velocity>
@@ -3953,8 +3953,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.9200000000</y>
+            <x>55.1999999999</x>
+            <y>-3.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -3973,8 +3973,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.7800000000</y>
+            <x>55.1999999999</x>
+            <y>-2.8999999999</y>
           </point>
         </position>
         <velocity>
@@ -3993,8 +3993,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.6400000000</y>
+            <x>55.1999999999</x>
+            <y>-2.7599999999</y>
           </point>
         </position>
         <velocity>
@@ -4013,8 +4013,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.5000000000</y>
+            <x>55.1999999999</x>
+            <y>-2.6199999999</y>
           </point>
         </position>
         <velocity>
@@ -4033,8 +4033,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.3600000000</y>
+            <x>55.1999999999</x>
+            <y>-2.4799999999</y>
           </point>
         </position>
         <velocity>
@@ -4053,8 +4053,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.2200000000</y>
+            <x>55.1999999999</x>
+            <y>-2.34</y>
           </point>
         </position>
         <velocity>
@@ -4073,8 +4073,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-1.0800000000</y>
+            <x>55.1999999999</x>
+            <y>-2.2</y>
           </point>
         </position>
         <velocity>
@@ -4093,8 +4093,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.9400000000</y>
+            <x>55.1999999999</x>
+            <y>-2.0600000000</y>
           </point>
         </position>
         <velocity>
@@ -4113,8 +4113,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.8000000000</y>
+            <x>55.1999999999</x>
+            <y>-1.9200000000</y>
           </point>
         </position>
         <velocity>
@@ -4133,8 +4133,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.6600000000</y>
+            <x>55.1999999999</x>
+            <y>-1.7800000000</y>
           </point>
         </position>
         <velocity>
@@ -4153,8 +4153,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.5200000000</y>
+            <x>55.1999999999</x>
+            <y>-1.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -4173,8 +4173,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.3800000000</y>
+            <x>55.1999999999</x>
+            <y>-1.5000000000</y>
           </point>
         </position>
         <velocity>
@@ -4193,8 +4193,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.2400000000</y>
+            <x>55.1999999999</x>
+            <y>-1.3600000000</y>
           </point>
         </position>
         <velocity>
@@ -4213,8 +4213,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>-0.1000000000</y>
+            <x>55.1999999999</x>
+            <y>-1.2200000000</y>
           </point>
         </position>
         <velocity>
@@ -4233,8 +4233,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.0399999999</y>
+            <x>55.1999999999</x>
+            <y>-1.0800000000</y>
           </point>
         </position>
         <velocity>
@@ -4253,8 +4253,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.1799999999</y>
+            <x>55.1999999999</x>
+            <y>-0.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -4273,8 +4273,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.3199999999</y>
+            <x>55.1999999999</x>
+            <y>-0.8000000000</y>
           </point>
         </position>
         <velocity>
@@ -4293,8 +4293,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.4599999999</y>
+            <x>55.1999999999</x>
+            <y>-0.6600000000</y>
           </point>
         </position>
         <velocity>
@@ -4313,8 +4313,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.5999999999</y>
+            <x>55.1999999999</x>
+            <y>-0.5200000000</y>
           </point>
         </position>
         <velocity>
@@ -4333,8 +4333,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.7399999999</y>
+            <x>55.1999999999</x>
+            <y>-0.3800000000</y>
           </point>
         </position>
         <velocity>
@@ -4353,8 +4353,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>0.8799999999</y>
+            <x>55.1999999999</x>
+            <y>-0.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -4373,8 +4373,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.0199999999</y>
+            <x>55.1999999999</x>
+            <y>-0.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -4393,8 +4393,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.1599999999</y>
+            <x>55.1999999999</x>
+            <y>0.0399999999</y>
           </point>
         </position>
         <velocity>
@@ -4413,8 +4413,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.2999999999</y>
+            <x>55.1999999999</x>
+            <y>0.1799999999</y>
           </point>
         </position>
         <velocity>
@@ -4433,8 +4433,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.4399999999</y>
+            <x>55.1999999999</x>
+            <y>0.3199999999</y>
           </point>
         </position>
         <velocity>
@@ -4453,8 +4453,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.5799999999</y>
+            <x>55.1999999999</x>
+            <y>0.4599999999</y>
           </point>
         </position>
         <velocity>
@@ -4473,8 +4473,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.7199999999</y>
+            <x>55.1999999999</x>
+            <y>0.5999999999</y>
           </point>
         </position>
         <velocity>
@@ -4493,8 +4493,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.8599999999</y>
+            <x>55.1999999999</x>
+            <y>0.7399999999</y>
           </point>
         </position>
         <velocity>
@@ -4513,8 +4513,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>1.9999999999</y>
+            <x>55.1999999999</x>
+            <y>0.8799999999</y>
           </point>
         </position>
         <velocity>
@@ -4533,8 +4533,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.1399999999</y>
+            <x>55.1999999999</x>
+            <y>1.0199999999</y>
           </point>
         </position>
         <velocity>
@@ -4553,8 +4553,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.2799999999</y>
+            <x>55.1999999999</x>
+            <y>1.1599999999</y>
           </point>
         </position>
         <velocity>
@@ -4573,8 +4573,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.4199999999</y>
+            <x>55.1999999999</x>
+            <y>1.2999999999</y>
           </point>
         </position>
         <velocity>
@@ -4593,8 +4593,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.5599999999</y>
+            <x>55.1999999999</x>
+            <y>1.4399999999</y>
           </point>
         </position>
         <velocity>
@@ -4613,8 +4613,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.6999999999</y>
+            <x>55.1999999999</x>
+            <y>1.5799999999</y>
           </point>
         </position>
         <velocity>
@@ -4633,8 +4633,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.8399999999</y>
+            <x>55.1999999999</x>
+            <y>1.7199999999</y>
           </point>
         </position>
         <velocity>
@@ -4653,8 +4653,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>2.9799999999</y>
+            <x>55.1999999999</x>
+            <y>1.8599999999</y>
           </point>
         </position>
         <velocity>
@@ -4673,8 +4673,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.1199999999</y>
+            <x>55.1999999999</x>
+            <y>1.9999999999</y>
           </point>
         </position>
         <velocity>
@@ -4693,8 +4693,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.26</y>
+            <x>55.1999999999</x>
+            <y>2.1399999999</y>
           </point>
         </position>
         <velocity>
@@ -4713,8 +4713,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.4000000000</y>
+            <x>55.1999999999</x>
+            <y>2.2799999999</y>
           </point>
         </position>
         <velocity>
@@ -4733,8 +4733,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.5400000000</y>
+            <x>55.1999999999</x>
+            <y>2.4199999999</y>
           </point>
         </position>
         <velocity>
@@ -4753,8 +4753,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.6800000000</y>
+            <x>55.1999999999</x>
+            <y>2.5599999999</y>
           </point>
         </position>
         <velocity>
@@ -4773,8 +4773,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.8200000000</y>
+            <x>55.1999999999</x>
+            <y>2.6999999999</y>
           </point>
         </position>
         <velocity>
@@ -4793,8 +4793,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>3.9600000000</y>
+            <x>55.1999999999</x>
+            <y>2.8399999999</y>
           </point>
         </position>
         <velocity>
@@ -4813,8 +4813,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.1000000000</y>
+            <x>55.1999999999</x>
+            <y>2.9799999999</y>
           </point>
         </position>
         <velocity>
@@ -4833,8 +4833,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.2400000000</y>
+            <x>55.1999999999</x>
+            <y>3.1199999999</y>
           </point>
         </position>
         <velocity>
@@ -4853,8 +4853,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.3800000000</y>
+            <x>55.1999999999</x>
+            <y>3.26</y>
           </point>
         </position>
         <velocity>
@@ -4873,8 +4873,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.5200000000</y>
+            <x>55.1999999999</x>
+            <y>3.4000000000</y>
           </point>
         </position>
         <velocity>
@@ -4893,8 +4893,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.6600000000</y>
+            <x>55.1999999999</x>
+            <y>3.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -4913,8 +4913,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.8000000000</y>
+            <x>55.1999999999</x>
+            <y>3.6800000000</y>
           </point>
         </position>
         <velocity>
@@ -4933,8 +4933,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>4.9400000000</y>
+            <x>55.1999999999</x>
+            <y>3.8200000000</y>
           </point>
         </position>
         <velocity>
@@ -4953,8 +4953,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.0800000000</y>
+            <x>55.1999999999</x>
+            <y>3.9600000000</y>
           </point>
         </position>
         <velocity>
@@ -4973,8 +4973,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.2200000000</y>
+            <x>55.1999999999</x>
+            <y>4.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -4993,8 +4993,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.3600000000</y>
+            <x>55.1999999999</x>
+            <y>4.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -5013,8 +5013,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.5000000000</y>
+            <x>55.1999999999</x>
+            <y>4.3800000000</y>
           </point>
         </position>
         <velocity>
@@ -5033,8 +5033,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.6400000000</y>
+            <x>55.1999999999</x>
+            <y>4.5200000000</y>
           </point>
         </position>
         <velocity>
@@ -5053,8 +5053,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.7800000000</y>
+            <x>55.1999999999</x>
+            <y>4.6600000000</y>
           </point>
         </position>
         <velocity>
@@ -5073,8 +5073,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>5.9200000000</y>
+            <x>55.1999999999</x>
+            <y>4.8000000000</y>
           </point>
         </position>
         <velocity>
@@ -5093,8 +5093,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.0600000000</y>
+            <x>55.1999999999</x>
+            <y>4.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -5113,8 +5113,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.2000000000</y>
+            <x>55.1999999999</x>
+            <y>5.0800000000</y>
           </point>
         </position>
         <velocity>
@@ -5133,8 +5133,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.3400000000</y>
+            <x>55.1999999999</x>
+            <y>5.2200000000</y>
           </point>
         </position>
         <velocity>
@@ -5153,8 +5153,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.4800000000</y>
+            <x>55.1999999999</x>
+            <y>5.3600000000</y>
           </point>
         </position>
         <velocity>
@@ -5173,8 +5173,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.6200000000</y>
+            <x>55.1999999999</x>
+            <y>5.5000000000</y>
           </point>
         </position>
         <velocity>
@@ -5193,8 +5193,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.7600000000</y>
+            <x>55.1999999999</x>
+            <y>5.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -5213,8 +5213,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>6.9000000000</y>
+            <x>55.1999999999</x>
+            <y>5.7800000000</y>
           </point>
         </position>
         <velocity>
@@ -5233,8 +5233,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.0400000000</y>
+            <x>55.1999999999</x>
+            <y>5.9200000000</y>
           </point>
         </position>
         <velocity>
@@ -5253,8 +5253,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.1800000000</y>
+            <x>55.1999999999</x>
+            <y>6.0600000000</y>
           </point>
         </position>
         <velocity>
@@ -5273,8 +5273,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.3200000000</y>
+            <x>55.1999999999</x>
+            <y>6.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -5293,8 +5293,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.4600000000</y>
+            <x>55.1999999999</x>
+            <y>6.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -5313,8 +5313,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.6000000000</y>
+            <x>55.1999999999</x>
+            <y>6.4800000000</y>
           </point>
         </position>
         <velocity>
@@ -5333,8 +5333,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.7400000000</y>
+            <x>55.1999999999</x>
+            <y>6.6200000000</y>
           </point>
         </position>
         <velocity>
@@ -5353,8 +5353,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>7.8800000000</y>
+            <x>55.1999999999</x>
+            <y>6.7600000000</y>
           </point>
         </position>
         <velocity>
@@ -5373,8 +5373,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.0200000000</y>
+            <x>55.1999999999</x>
+            <y>6.9000000000</y>
           </point>
         </position>
         <velocity>
@@ -5393,8 +5393,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.1600000000</y>
+            <x>55.1999999999</x>
+            <y>7.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -5413,8 +5413,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.3000000000</y>
+            <x>55.1999999999</x>
+            <y>7.1800000000</y>
           </point>
         </position>
         <velocity>
@@ -5433,8 +5433,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.4400000000</y>
+            <x>55.1999999999</x>
+            <y>7.3200000000</y>
           </point>
         </position>
         <velocity>
@@ -5453,8 +5453,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.5800000000</y>
+            <x>55.1999999999</x>
+            <y>7.4600000000</y>
           </point>
         </position>
         <velocity>
@@ -5473,8 +5473,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.7200000000</y>
+            <x>55.1999999999</x>
+            <y>7.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -5493,8 +5493,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>8.8600000000</y>
+            <x>55.1999999999</x>
+            <y>7.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -5513,8 +5513,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.0000000000</y>
+            <x>55.1999999999</x>
+            <y>7.8800000000</y>
           </point>
         </position>
         <velocity>
@@ -5533,8 +5533,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.1400000000</y>
+            <x>55.1999999999</x>
+            <y>8.0200000000</y>
           </point>
         </position>
         <velocity>
@@ -5553,8 +5553,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.2800000000</y>
+            <x>55.1999999999</x>
+            <y>8.1600000000</y>
           </point>
         </position>
         <velocity>
@@ -5573,8 +5573,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.4200000000</y>
+            <x>55.1999999999</x>
+            <y>8.3000000000</y>
           </point>
         </position>
         <velocity>
@@ -5593,8 +5593,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.5600000000</y>
+            <x>55.1999999999</x>
+            <y>8.4400000000</y>
           </point>
         </position>
         <velocity>
@@ -5613,8 +5613,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.7000000000</y>
+            <x>55.1999999999</x>
+            <y>8.5800000000</y>
           </point>
         </position>
         <velocity>
@@ -5633,8 +5633,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.8400000000</y>
+            <x>55.1999999999</x>
+            <y>8.7200000000</y>
           </point>
         </position>
         <velocity>
@@ -5653,8 +5653,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>9.9800000000</y>
+            <x>55.1999999999</x>
+            <y>8.8600000000</y>
           </point>
         </position>
         <velocity>
@@ -5673,8 +5673,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.1200000000</y>
+            <x>55.1999999999</x>
+            <y>9.0000000000</y>
           </point>
         </position>
         <velocity>
@@ -5693,8 +5693,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.2600000000</y>
+            <x>55.1999999999</x>
+            <y>9.1400000000</y>
           </point>
         </position>
         <velocity>
@@ -5713,8 +5713,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.4000000000</y>
+            <x>55.1999999999</x>
+            <y>9.2800000000</y>
           </point>
         </position>
         <velocity>
@@ -5733,8 +5733,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.5400000000</y>
+            <x>55.1999999999</x>
+            <y>9.4200000000</y>
           </point>
         </position>
         <velocity>
@@ -5753,8 +5753,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.6800000000</y>
+            <x>55.1999999999</x>
+            <y>9.5600000000</y>
           </point>
         </position>
         <velocity>
@@ -5773,8 +5773,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.8200000000</y>
+            <x>55.1999999999</x>
+            <y>9.7000000000</y>
           </point>
         </position>
         <velocity>
@@ -5793,8 +5793,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>10.9600000000</y>
+            <x>55.1999999999</x>
+            <y>9.8400000000</y>
           </point>
         </position>
         <velocity>
@@ -5813,8 +5813,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.1000000000</y>
+            <x>55.1999999999</x>
+            <y>9.9800000000</y>
           </point>
         </position>
         <velocity>
@@ -5833,8 +5833,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.2400000000</y>
+            <x>55.1999999999</x>
+            <y>10.1200000000</y>
           </point>
         </position>
         <velocity>
@@ -5853,8 +5853,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.3800000000</y>
+            <x>55.1999999999</x>
+            <y>10.2600000000</y>
           </point>
         </position>
         <velocity>
@@ -5873,8 +5873,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.5200000000</y>
+            <x>55.1999999999</x>
+            <y>10.4000000000</y>
           </point>
         </position>
         <velocity>
@@ -5893,8 +5893,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.6600000000</y>
+            <x>55.1999999999</x>
+            <y>10.5400000000</y>
           </point>
         </position>
         <velocity>
@@ -5913,8 +5913,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.8000000000</y>
+            <x>55.1999999999</x>
+            <y>10.6800000000</y>
           </point>
         </position>
         <velocity>
@@ -5933,8 +5933,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>11.9400000000</y>
+            <x>55.1999999999</x>
+            <y>10.8200000000</y>
           </point>
         </position>
         <velocity>
@@ -5953,8 +5953,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.0800000000</y>
+            <x>55.1999999999</x>
+            <y>10.9600000000</y>
           </point>
         </position>
         <velocity>
@@ -5973,8 +5973,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.2200000000</y>
+            <x>55.1999999999</x>
+            <y>11.1000000000</y>
           </point>
         </position>
         <velocity>
@@ -5993,8 +5993,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.3600000000</y>
+            <x>55.1999999999</x>
+            <y>11.2400000000</y>
           </point>
         </position>
         <velocity>
@@ -6013,8 +6013,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.5000000000</y>
+            <x>55.1999999999</x>
+            <y>11.3800000000</y>
           </point>
         </position>
         <velocity>
@@ -6033,8 +6033,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.6400000000</y>
+            <x>55.1999999999</x>
+            <y>11.5200000000</y>
           </point>
         </position>
         <velocity>
@@ -6053,8 +6053,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.7800000000</y>
+            <x>55.1999999999</x>
+            <y>11.6600000000</y>
           </point>
         </position>
         <velocity>
@@ -6073,8 +6073,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>12.9200000000</y>
+            <x>55.1999999999</x>
+            <y>11.8000000000</y>
           </point>
         </position>
         <velocity>
@@ -6093,8 +6093,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.0600000000</y>
+            <x>55.1999999999</x>
+            <y>11.9400000000</y>
           </point>
         </position>
         <velocity>
@@ -6113,8 +6113,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.2000000000</y>
+            <x>55.1999999999</x>
+            <y>12.0800000000</y>
           </point>
         </position>
         <velocity>
@@ -6133,8 +6133,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.3400000000</y>
+            <x>55.1999999999</x>
+            <y>12.2200000000</y>
           </point>
         </position>
         <velocity>
@@ -6153,8 +6153,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.4800000000</y>
+            <x>55.1999999999</x>
+            <y>12.3600000000</y>
           </point>
         </position>
         <velocity>
@@ -6173,8 +6173,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.6200000000</y>
+            <x>55.1999999999</x>
+            <y>12.5000000000</y>
           </point>
         </position>
         <velocity>
@@ -6193,8 +6193,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.7600000000</y>
+            <x>55.1999999999</x>
+            <y>12.6400000000</y>
           </point>
         </position>
         <velocity>
@@ -6213,8 +6213,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>13.9000000000</y>
+            <x>55.1999999999</x>
+            <y>12.7800000000</y>
           </point>
         </position>
         <velocity>
@@ -6233,8 +6233,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.0400000000</y>
+            <x>55.1999999999</x>
+            <y>12.9200000000</y>
           </point>
         </position>
         <velocity>
@@ -6253,8 +6253,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.1800000000</y>
+            <x>55.1999999999</x>
+            <y>13.0600000000</y>
           </point>
         </position>
         <velocity>
@@ -6273,8 +6273,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.3200000000</y>
+            <x>55.1999999999</x>
+            <y>13.2000000000</y>
           </point>
         </position>
         <velocity>
@@ -6293,8 +6293,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.4600000000</y>
+            <x>55.1999999999</x>
+            <y>13.3400000000</y>
           </point>
         </position>
         <velocity>
@@ -6313,8 +6313,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.6000000000</y>
+            <x>55.1999999999</x>
+            <y>13.4800000000</y>
           </point>
         </position>
         <velocity>
@@ -6333,8 +6333,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.7400000000</y>
+            <x>55.1999999999</x>
+            <y>13.6200000000</y>
           </point>
         </position>
         <velocity>
@@ -6353,8 +6353,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>14.8800000000</y>
+            <x>55.1999999999</x>
+            <y>13.7600000000</y>
           </point>
         </position>
         <velocity>
@@ -6373,8 +6373,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.0200000000</y>
+            <x>55.1999999999</x>
+            <y>13.9000000000</y>
           </point>
         </position>
         <velocity>
@@ -6393,8 +6393,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.1600000000</y>
+            <x>55.1999999999</x>
+            <y>14.0400000000</y>
           </point>
         </position>
         <velocity>
@@ -6413,8 +6413,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.3000000000</y>
+            <x>55.1999999999</x>
+            <y>14.1800000000</y>
           </point>
         </position>
         <velocity>
@@ -6433,8 +6433,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.4400000000</y>
+            <x>55.1999999999</x>
+            <y>14.3200000000</y>
           </point>
         </position>
         <velocity>
@@ -6453,8 +6453,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.5800000000</y>
+            <x>55.1999999999</x>
+            <y>14.4600000000</y>
           </point>
         </position>
         <velocity>
@@ -6473,8 +6473,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.7200000000</y>
+            <x>55.1999999999</x>
+            <y>14.6000000000</y>
           </point>
         </position>
         <velocity>
@@ -6493,8 +6493,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>15.8600000000</y>
+            <x>55.1999999999</x>
+            <y>14.7400000000</y>
           </point>
         </position>
         <velocity>
@@ -6513,8 +6513,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>16.0000000000</y>
+            <x>55.1999999999</x>
+            <y>14.8800000000</y>
           </point>
         </position>
         <velocity>
@@ -6533,8 +6533,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>16.1400000000</y>
+            <x>55.1999999999</x>
+            <y>15.0200000000</y>
           </point>
         </position>
         <velocity>
@@ -6553,8 +6553,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>16.2800000000</y>
+            <x>55.1999999999</x>
+            <y>15.1600000000</y>
           </point>
         </position>
         <velocity>
@@ -6573,8 +6573,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>16.4200000000</y>
+            <x>55.1999999999</x>
+            <y>15.3000000000</y>
           </point>
         </position>
         <velocity>
@@ -6593,8 +6593,8 @@
         </time>
         <position>
           <point>
-            <x>51.1999999999</x>
-            <y>16.5600000000</y>
+            <x>55.1999999999</x>
+            <y>15.4400000000</y>
           </point>
         </position>
         <velocity>
