@@ -4,7 +4,9 @@ hidden road user, written as CommonRoad 2020a XML.
     python -m occluscope.scenarios.generate [--out DIR]
 
 Each scenario is built from a few named parameters (speeds, positions, timings) in
-`SPECS`, so variants are one edit away. Right-hand traffic; lanes 3.5 m wide.
+`SPECS`, so variants are one edit away. Right-hand traffic; lanes 3.5 m wide at the
+left turns' intersection, narrower in the residential streets of the right turn and the
+parked cars (see there why).
 """
 
 from __future__ import annotations
@@ -124,8 +126,13 @@ def intersection(
     return roads.road_map(L)
 
 
-STREET_LANE = 2.5  # a narrow residential street: 5 m between the kerb lines
-STREET_LIMIT = 20 / 3.6  # m/s, its speed limit (a 20 km/h zone)
+# A narrow residential street, 5 m between the kerb lines, in a 20 km/h zone. Narrow, so
+# that a pedestrian stepping out at the lane edge is 0.4 m from the ego's side; slow, so
+# that the ego's 4.5 m take longer to pass its path than it needs to get there (at 25
+# km/h the timings at which the ego can neither stop first nor be past first shrink to
+# about 0.3 s).
+STREET_LANE = 2.5
+STREET_LIMIT = 20 / 3.6  # m/s
 BAY = 5.0  # depth of the nose-in parking bays on its right
 BAY_PITCH = 3.0  # one bay: a 1.8 m wide car and a 1.2 m gap to the next
 BAY_GAP = 0.05  # the parked cars' rears stand this far behind the lane edge
@@ -241,8 +248,12 @@ CAR_XS = 30.0 + BAY_PITCH * np.arange(16)  # the parked cars' centres along the 
 # the bay leaves room for (0.05 m from the car, half the pedestrian's 0.5 m width).
 PED_X = float(CAR_XS[PED_BAY]) + 0.9 + 0.05 + 0.25
 
-SIDE_LANE = 2.75  # the right turn's crossroads: two narrow residential streets
-SIDE_LIMIT = 30 / 3.6  # m/s, their speed limit (a 30 km/h zone)
+# The right turn's crossroads: two narrow residential streets in a 30 km/h zone. With
+# 3.5 m lanes the ego, running a little wide out of the tight corner, passed 1.2 m from
+# the kerb, and a pedestrian stepping off it reached the ego's side only after the ego was
+# past; with these lanes it passes about 0.6 m from it.
+SIDE_LANE = 2.75
+SIDE_LIMIT = 30 / 3.6  # m/s
 CROSSING = 1.0  # the pedestrian crosses the street turned into this far behind the corner
 
 TRUCK_IN = 2.0  # the truck waits with its front this far inside the box
