@@ -321,7 +321,7 @@ def plan(
     cand = sample(ref, state, cfg, lateral)
     stops = {stop_point(ref, state, obstacles, ego), stop_before_zones(ref, state, zones, ego)}
     for s_stop in sorted(x for x in stops if x is not None):
-        extra = stop_candidates(ref, state, cfg, s_stop, np.unique([state.d, 0.0]))
+        extra = stop_candidates(ref, state, cfg, s_stop, np.unique([state.d, 0.0]), ego.max_decel)
         if extra is not None:
             cand = Candidates.concat([cand, extra])
     traj = cand.traj

@@ -190,6 +190,7 @@ def stop_candidates(
     cfg: PlannerConfig,
     s_stop: float,
     lateral: np.ndarray,
+    max_decel: float,
     stretch: tuple[float, ...] = (1.0, 0.8, 1.25),
 ) -> Candidates | None:
     """Candidates that come to rest exactly at arc length s_stop (in front of an obstacle):
@@ -197,14 +198,21 @@ def stop_candidates(
     constant deceleration would take times each `stretch` factor, with the lateral
     offsets `lateral` reached over the stopping distance (d as a function of s). They
     exist at any speed, where the grid's stop samples (which stop after v0 t_end / 2)
-    would all stop too late or too hard. None when s_stop is not ahead."""
+    would all stop too late or too hard. None when s_stop is not ahead or too near to
+    stop at even at max_decel (the feasibility check samples the grid points only, so a
+    stop within a step or two would slip through it unseen); stretch factors that leave
+    fewer than MIN_STOP_STEPS planning steps, or ask more than max_decel on average, are
+    dropped (the grid-point check then sees the quintic's peak)."""
     t = cfg.t
     v0 = max(state.s_dot, 0.0)
     dist = s_stop - state.s
-    if dist <= 0.05 or v0 <= 0.05:
+    if dist <= 0.05 or v0 <= 0.05 or v0 * v0 / (2.0 * dist) > max_decel:
         return None
     t_const = 2.0 * dist / v0
-    ts = np.maximum(np.array(stretch) * t_const, cfg.dt)
+    ts = np.array(stretch) * t_const
+    ts = ts[(ts >= MIN_STOP_STEPS * cfg.dt) & (v0 / ts <= max_decel + 1e-9)]
+    if ts.size == 0:
+        return None
     ds = np.asarray(lateral, dtype=np.float64)
     nt, nd = ts.size, ds.size
     k = np.arange(nt * nd)
@@ -242,6 +250,9 @@ def stop_candidates(
         jerk_lon_sq=jerk_lon_sq[row],
         jerk_lat_sq=(jerk_lat**2) @ _trapezoid(t),
     )
+
+
+MIN_STOP_STEPS = 3  # a stop-before-obstacle candidate spans at least this many steps
 
 
 def stop_point(

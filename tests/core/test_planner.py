@@ -590,19 +590,29 @@ def test_stop_before_an_obstacle_at_any_speed(line):
     s_stop = pl.sampling.stop_point(line, fs, car, EGO)
     # the line starts at x = -20; the car's half diagonal, half the ego, a 1 m gap
     assert s_stop == pytest.approx(70.0 - 0.5 * np.hypot(4.5, 1.8) - 2.25 - 1.0)
-    extra = pl.sampling.stop_candidates(line, fs, cfg, s_stop, np.array([0.0]))
+    extra = pl.sampling.stop_candidates(line, fs, cfg, s_stop, np.array([0.0]), EGO.max_decel)
     assert extra.n == 3
     feas = pl.feasibility(extra, EGO, cfg)
     # the first takes as long as a constant deceleration (3.4 s, past the 3 s horizon)
     assert feas.ok[0] and extra.t_end[0] == pytest.approx(2 * (s_stop - fs.s) / 20.0)
     assert np.all(extra.traj.s[feas.ok, -1] <= s_stop + 1e-9)  # never beyond the stop
     assert np.all(np.diff(extra.traj.s[feas.ok], axis=1) >= -1e-9)  # never backwards
-    near = pl.sampling.stop_candidates(line, fs, cfg, fs.s + 25.0, np.array([0.0]))
+    near = pl.sampling.stop_candidates(line, fs, cfg, fs.s + 25.0, np.array([0.0]), EGO.max_decel)
     assert near.traj.s[0, -1] == pytest.approx(fs.s + 25.0) and near.traj.v[0, -1] == 0.0
     p = pl.plan(line, fs, EGO, cfg, obstacles=car)
     grid = cfg.t_samples.size * cfg.velocities_from(20.0).size * cfg.d_samples.size
     assert p.collision_free[p.chosen_index] and p.candidates.n == grid + 3
     assert pl.sampling.stop_point(line, fs, None, EGO) is None
+    # too near to stop at, even at full deceleration (20^2 / (2 11.5) = 17.4 m): none,
+    # rather than a stop within a step that the grid-point feasibility check cannot see
+    assert (
+        pl.sampling.stop_candidates(line, fs, cfg, fs.s + 17.0, np.zeros(1), EGO.max_decel) is None
+    )
+    slow = pl.frenet_state(line, EgoState(10.0, 0.0, 0.0, 8.33, 0.0))
+    assert pl.sampling.stop_candidates(line, slow, cfg, slow.s + 0.21, np.zeros(1), 11.5) is None
+    ok = pl.sampling.stop_candidates(line, slow, cfg, slow.s + 6.0, np.zeros(1), 11.5)
+    assert ok is not None and np.all(ok.t_end >= 3 * cfg.dt)
+    assert np.all(8.33 / ok.t_end <= 11.5 + 1e-9)
     behind = parked(cfg.t, 0.0, 0.0)
     assert pl.sampling.stop_point(line, fs, behind, EGO) is None
 
