@@ -226,7 +226,9 @@ class ViserSink:
         return True
 
     def _set_labels(self, path: str, hs: list[Any], d: Labels) -> None:
-        """Labels updated in place, added or removed at the end as their count changes."""
+        """Labels updated in place; as their count changes, new ones are added at the end
+        and the ones past it hidden (kept for later frames: a label removed and made again
+        showed half-drawn frames)."""
         xy = np.asarray(d.xy, dtype=float).reshape(-1, 2)
         n = min(xy.shape[0], len(d.texts), self.max_labels)
         for i in range(n):
@@ -234,14 +236,11 @@ class ViserSink:
             if i + 1 < len(hs):
                 hs[i + 1].text = str(d.texts[i])
                 hs[i + 1].position = pos
+                hs[i + 1].visible = True
             else:
                 hs.append(self._label(f"{path}/{i}", str(d.texts[i]), pos))
         for h in hs[n + 1 :]:
-            try:
-                h.remove()
-            except Exception:  # already gone with its parent
-                pass
-        del hs[n + 1 :]
+            h.visible = False
 
     def _set_lines(self, h: Any, strips, colors, width: float, z: float) -> None:
         seg, col = segments(strips, colors, z)

@@ -8,7 +8,7 @@ import numpy as np
 from occluscope.app.inspector import plot, text
 from occluscope.core.events import EventKind
 
-INSPECTOR = {"scenario": "parked-cars-pedestrian", "max_time": 5.0, "max_runs": 4}
+INSPECTOR = {"scenario": "parked-cars-pedestrian", "max_time": 10.0, "max_runs": 4}
 
 
 def series(labels: tuple[dict, ...], name: str) -> int:
