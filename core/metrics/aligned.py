@@ -120,8 +120,9 @@ class Aligned:
         t = trajs.t[:steps] - trajs.t[0]
         e = [np.asarray(getattr(trajs, f)[:, :steps]) for f in ("x", "y", "heading", "v")]
         ego_ok = np.all(np.isfinite(np.stack(e)), axis=(0, 2))
-        if ego_ok.all():  # the usual case: no cleaning, no copies
-            ex, ey, eh, ev = (np.ascontiguousarray(a, dtype=np.float64) for a in e)
+        if ego_ok.all():  # the usual case: no cleaning; writable copies, as the kernels
+            # are compiled for writable arrays (numba types read-only ones apart)
+            ex, ey, eh, ev = (np.array(a, dtype=np.float64, order="C") for a in e)
         else:
             ex, ey, eh, ev = (np.where(ego_ok[:, None], a, 0.0) for a in e)
 

@@ -20,6 +20,9 @@ import math
 
 import numpy as np
 
+# The compiled kernels (kernels.py) compile the constants of this module in; numba's cache
+# checks the kernels' own file only, so a change here needs kernels.py touched too.
+
 CLIP = 6.0  # sigmas; the Gaussian mass beyond is < 1e-9 per side
 
 # (largest |rho|, Gauss-Legendre nodes, integrate over asin(r)) tiers of the correction
@@ -35,6 +38,31 @@ _P = 0.2316419
 _B = (1.330274429, -1.821255978, 1.781477937, -0.356563782, 0.319381530)
 
 
+# exp on [-80, 0] (every exponent of the rectangle probability lies there): Cody-Waite
+# reduction x = k ln2 + r, |r| <= ln2 / 2, and the Taylor polynomial of exp(r) to r^13
+# (truncation < 1e-17 relative), within 2 ulp of the correctly rounded value. Plain
+# arithmetic and a table lookup, so the compiled kernels compute the same bits without a
+# libm call (which costs as much as the rest of a rectangle probability).
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01  # trailing zero bits: k * _LN2_HI is exact
+_LN2_LO = 1.90821492927058770002e-10
+_EXP_COEF = tuple(1.0 / math.factorial(k) for k in range(13, -1, -1))  # r^13 .. r^0
+_EXP_K0 = 120  # 2^k for k = -120 .. 0
+_POW2 = np.ldexp(1.0, np.arange(-_EXP_K0, 1))
+EXP_MIN = -80.0
+
+
+def exp_neg(x: np.ndarray) -> np.ndarray:
+    """exp(x) for x in [EXP_MIN, 0] (float64), to 2 ulp; the arithmetic of the kernels'
+    scalar twin."""
+    k = np.floor(x * _LOG2E + 0.5)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    p = np.full_like(r, _EXP_COEF[0])
+    for c in _EXP_COEF[1:]:
+        p = p * r + c
+    return p * _POW2[k.astype(np.int64) + _EXP_K0]
+
+
 def ndtr(x: np.ndarray) -> np.ndarray:
     """Standard normal CDF, absolute error < 1e-7 (vectorised and branch-free; scipy's
     ufunc is several times slower outside |x| < 0.7)."""
@@ -48,7 +76,7 @@ def ndtr(x: np.ndarray) -> np.ndarray:
     poly = _B[0] * t + _B[1]
     for c in _B[2:]:
         poly = poly * t + c
-    tail = np.exp(-0.5 * z * z) * (_INV_SQRT_2PI * t * poly)
+    tail = exp_neg(-0.5 * z * z) * (_INV_SQRT_2PI * t * poly)
     return 0.5 + np.copysign(0.5 - tail, x)
 
 
@@ -85,7 +113,7 @@ def _correction(hp, hm, kp, km, rho, nodes: int, substitute: bool) -> np.ndarray
     total = np.zeros_like(q)
     for h, k, sign in ((hp, kp, 1.0), (hm, kp, -1.0), (hp, km, -1.0), (hm, km, 1.0)):
         # exp(-80) ~ 1e-35 is as good as 0 and keeps exp out of its slow subnormal range
-        e = np.exp(np.maximum(((h * h + k * k) - (2.0 * h * k) * s) * q, -80.0))
+        e = exp_neg(np.maximum(((h * h + k * k) - (2.0 * h * k) * s) * q, EXP_MIN))
         if sign > 0:
             total += e
         else:

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import EgoParams, PhantomPredictions, TrajectoryBatch
+from . import _jit, kernels
 from .aligned import Aligned, obstacle_mass, unprotected
 from .brake import required_deceleration
 from .gauss import CLIP, rect_probability
@@ -235,9 +236,25 @@ class Contact:
     first: np.ndarray
 
 
-def _contact_mask(ctx: Context, pa: np.ndarray, pb: np.ndarray, known: np.ndarray | None):
-    """Contact of the ego with phantom rectangles of half-sides pa, pb (P, T); bounding
-    discs decide most pairs, the separating-axis test the rest."""
+def _contact_mask(ctx: Context, pa: np.ndarray, pb: np.ndarray, known: Contact | None) -> Contact:
+    """Contact of the ego with phantom rectangles of half-sides pa, pb (P, T), or'ed with
+    a known contact (which it must imply): the kernel, or its numpy twin."""
+    al = ctx.al
+    pa, pb = np.ascontiguousarray(pa), np.ascontiguousarray(pb)
+    if not _jit.enabled():
+        mask = contact_numpy(ctx, pa, pb, None if known is None else known.mask)
+        return Contact(mask, _first_true(mask))
+    a, b = _ego_half(al)
+    mask, first = kernels.contact_kernel(
+        al.ex, al.ey, al.ec, al.es, a, b, al.px, al.py, al.pc, al.ps, pa, pb,
+        kernels._NO_KNOWN if known is None else known.mask, known is not None,
+    )  # fmt: skip
+    return Contact(mask, first)
+
+
+def contact_numpy(ctx: Context, pa: np.ndarray, pb: np.ndarray, known: np.ndarray | None):
+    """Twin of kernels.contact_kernel: bounding discs decide most pairs, the
+    separating-axis test the rest."""
     al = ctx.al
     pr: Pairs = ctx.get("pairs")
     a, b = _ego_half(al)
@@ -277,23 +294,19 @@ def _rect_pairs(ctx: Context, idx: np.ndarray, kernel, pa: np.ndarray, pb: np.nd
     )
 
 
-@intermediate("contact", requires=("pairs",))
+@intermediate("contact")
 def _contact(ctx: Context) -> Contact:
     al = ctx.al
-    shape = (al.p, al.steps)
-    pa = np.broadcast_to(0.5 * al.pl[:, None], shape)
-    pb = np.broadcast_to(0.5 * al.pw[:, None], shape)
-    mask = _contact_mask(ctx, pa, pb, None)
-    return Contact(mask, _first_true(mask))
+    pa = np.repeat(0.5 * al.pl[:, None], al.steps, axis=1)
+    pb = np.repeat(0.5 * al.pw[:, None], al.steps, axis=1)
+    return _contact_mask(ctx, pa, pb, None)
 
 
 @intermediate("occupancy_contact", requires=("contact",))
 def _occupancy_contact(ctx: Context) -> Contact:
     al = ctx.al
-    nominal: Contact = ctx.get("contact")
     # the occupancy footprint contains the nominal one, so nominal contact implies it
-    mask = _contact_mask(ctx, 0.5 * al.ql, 0.5 * al.qw, nominal.mask)
-    return Contact(mask, _first_true(mask))
+    return _contact_mask(ctx, 0.5 * al.ql, 0.5 * al.qw, ctx.get("contact"))
 
 
 @dataclass(frozen=True)
@@ -308,9 +321,22 @@ class Closest:
 @intermediate("closest", requires=("contact",))
 def _closest(ctx: Context) -> Closest:
     al = ctx.al
+    con: Contact = ctx.get("contact")
+    if not _jit.enabled():
+        return closest_numpy(ctx, con)
+    a, b = _ego_half(al)
+    value, step, worst = kernels.closest_kernel(
+        al.ex, al.ey, al.ec, al.es, a, b, al.px, al.py, al.pc, al.ps,
+        0.5 * al.pl, 0.5 * al.pw, con.first,
+    )  # fmt: skip
+    return Closest(value, step, worst)
+
+
+def closest_numpy(ctx: Context, con: Contact) -> Closest:
+    """Twin of kernels.closest_kernel."""
+    al = ctx.al
     n, p, steps = al.n, al.p, al.steps
     pr: Pairs = ctx.get("pairs")
-    con: Contact = ctx.get("contact")
     a, b = _ego_half(al)
     pa, pb = 0.5 * al.pl, 0.5 * al.pw
 
@@ -364,21 +390,36 @@ def _phantom_size(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(al.pl[:, None], shape), np.broadcast_to(al.pw[:, None], shape)
 
 
-@intermediate("cp", requires=("pairs",))
+@intermediate("cp")
 def _cp(ctx: Context) -> CollisionProbability:
     al = ctx.al
-    n, p, steps = al.n, al.p, al.steps
-    pr: Pairs = ctx.get("pairs")
     a, b = _ego_half(al)
     ln, wd = _phantom_size(ctx)
     r = np.sqrt(ln * wd / math.pi)  # (P, T) disc of the phantom's area
     ha, hb = a + r, b + r  # (P, T) half-sides of the inflated ego rectangle
-    sxx, syy, sxy = al.cov[..., 0, 0], al.cov[..., 1, 1], al.cov[..., 0, 1]
+    sxx = np.ascontiguousarray(al.cov[..., 0, 0])
+    syy = np.ascontiguousarray(al.cov[..., 1, 1])
+    sxy = np.ascontiguousarray(al.cov[..., 0, 1])
     lam = 0.5 * (sxx + syy) + np.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
     # Gaussian mass beyond CLIP sigmas of the largest axis is negligible (< 1e-9)
     reach = circumradius(ha, hb) + CLIP * np.sqrt(lam)
+    reach2 = reach * reach
+    if not _jit.enabled():
+        return CollisionProbability(cp_numpy(ctx, sxx, syy, sxy, ha, hb, reach2))
+    cp = kernels.cp_kernel(
+        al.ex, al.ey, al.ec, al.es, al.px, al.py, sxx, syy, sxy, ha, hb, reach2, al.step_ok
+    )
+    return CollisionProbability(cp)
+
+
+def cp_numpy(ctx: Context, sxx, syy, sxy, ha, hb, reach2) -> np.ndarray:
+    """Twin of kernels.cp_kernel: (N, P, T) cp of the pairs within reach at defined steps,
+    by gauss.rect_probability (float64) on the flat pairs."""
+    al = ctx.al
+    n, p, steps = al.n, al.p, al.steps
+    pr: Pairs = ctx.get("pairs")
     cp = np.zeros((n, p, steps))
-    idx = np.flatnonzero((pr.d2 <= (reach * reach)[None]) & al.step_ok[None])
+    idx = np.flatnonzero((pr.d2 <= reach2[None]) & al.step_ok[None])
     if idx.size:
         ni, pi, ti = _decode(idx, p, steps)
         et = ni * steps + ti
@@ -395,9 +436,8 @@ def _cp(ctx: Context) -> CollisionProbability:
             cs * (yy - xx) + (c * c - s * s) * xy,
             ha.ravel()[pt],
             hb.ravel()[pt],
-            dtype=np.float32,
         )
-    return CollisionProbability(cp)
+    return cp
 
 
 def harm_at(
@@ -444,11 +484,32 @@ class Harm:
     risk: np.ndarray
 
 
+def _masses(ctx: Context) -> np.ndarray:
+    """(P, T) masses of the phantoms in the harm model (see harm_at)."""
+    al = ctx.al
+    if ctx.config.inflated_footprint:
+        kind = np.broadcast_to(al.kind[:, None], al.ql.shape)
+        return obstacle_mass(kind, al.ql, al.qw)
+    return np.repeat(obstacle_mass(al.kind, al.pl, al.pw)[:, None], al.steps, axis=1)
+
+
 @intermediate("harm", requires=("cp",))
 def _harm(ctx: Context) -> Harm:
+    cp = ctx.get("cp").cp
+    if not _jit.enabled():
+        return harm_numpy(ctx, cp)
+    al = ctx.al
+    harm, risk = kernels.harm_kernel(
+        cp, al.ex, al.ey, al.ev, al.ec, al.es, al.px, al.py, al.pv, al.pc, al.ps,
+        _masses(ctx), float(al.ego.mass), unprotected(al.kind), float(ctx.config.harm_min_cp),
+    )  # fmt: skip
+    return Harm(harm, risk)
+
+
+def harm_numpy(ctx: Context, cp: np.ndarray) -> Harm:
+    """Twin of kernels.harm_kernel, by harm_at on the flat pairs."""
     al = ctx.al
     n, p, steps = al.n, al.p, al.steps
-    cp = ctx.get("cp").cp
     peak = cp.argmax(axis=2)
     peak_cp = np.take_along_axis(cp, peak[..., None], axis=2)[..., 0]
     harm = np.zeros((n, p))

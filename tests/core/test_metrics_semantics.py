@@ -155,10 +155,14 @@ def test_intermediates_are_lazy_and_shared(case):
     trajs, preds, ego = case
     ctx = Context(Aligned.build(trajs, preds, ego))
     METRICS["ttc"].compute(ctx)
-    assert ctx.computed == ["pairs", "contact"]
+
+    def shared():  # "pairs" (flat offsets) is the numpy twins' own intermediate
+        return [c for c in ctx.computed if c != "pairs"]
+
+    assert shared() == ["contact"]
     for name in ("cp", "harm", "risk"):
         METRICS[name].compute(ctx)
-    assert ctx.computed == ["pairs", "contact", "cp", "harm"]
+    assert shared() == ["contact", "cp", "harm"]
     for name in ALL:
         METRICS[name].compute(ctx)
     assert sorted(ctx.computed) == sorted(set(ctx.computed))  # each computed once
