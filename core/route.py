@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from . import frenet_kernels
+from .metrics import _jit
 from .shapes import wrap_angle
 from .types import _arr
 from .world import Goal, RoadMap
@@ -121,6 +123,10 @@ class ReferencePath:
         segments = (xy[:-1, 0], xy[:-1, 1], abx, aby, inv_ab2, np.sqrt(ab2))
         object.__setattr__(self, "_segments", segments)
         object.__setattr__(self, "_blocks", _segment_blocks(xy))
+        c = np.ascontiguousarray
+        path = (c(xy[:, 0]), c(xy[:, 1]), hu, self.s, self._heading_rate)
+        object.__setattr__(self, "_kernel_path", path)
+        object.__setattr__(self, "_kernel_search", tuple(c(a) for a in segments + self._blocks))
 
     @staticmethod
     def from_polyline(
@@ -180,8 +186,22 @@ class ReferencePath:
 
         Returns s, d (shape xy.shape[:-1]) and a mask `inside`, False where the foot of the
         perpendicular falls before the start or past the end of the path, or where |d|
-        exceeds max_distance. Outside points still get the nearest-point values.
+        exceeds max_distance. Outside points still get the nearest-point values. Compiled
+        (core.frenet_kernels), or its numpy twin `to_frenet_numpy` when kernels are off.
         """
+        if not _jit.enabled():
+            return self.to_frenet_numpy(xy, max_distance)
+        pts = np.asarray(xy, dtype=np.float64)
+        shape = pts.shape[:-1]
+        pts = np.ascontiguousarray(pts.reshape(-1, 2))
+        s, d, inside = frenet_kernels.project_kernel(*self._kernel_path, *self._kernel_search, pts)
+        inside &= np.abs(d) <= max_distance
+        return s.reshape(shape), d.reshape(shape), inside.reshape(shape)
+
+    def to_frenet_numpy(
+        self, xy: np.ndarray, max_distance: float = np.inf, chunk: int = 256
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Twin of to_frenet's kernel, vectorised over chunks of points."""
         pts = np.asarray(xy, dtype=np.float64)
         shape = pts.shape[:-1]
         pts = pts.reshape(-1, 2)
@@ -239,7 +259,7 @@ class ReferencePath:
         # (Newton steps on (p - c(s)) . t(s) = 0) so that the conversions invert each other.
         m = inside
         if np.any(m):
-            s_m, d_m = self.refine(pts[m], s_out[m])
+            s_m, d_m = self.refine_numpy(pts[m], s_out[m])
             s_out[m], d_out[m] = s_m, d_m
         inside &= np.abs(d_out) <= max_distance
         return s_out.reshape(shape), d_out.reshape(shape), inside.reshape(shape)
@@ -255,7 +275,15 @@ class ReferencePath:
     def refine(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
         """Newton steps on (p - c(s)) . t(s) = 0 from arc lengths s (K,) for points p (K, 2)
         inside the path's span, until converged or `iters` steps: (s, d) such that
-        to_cartesian(s, d) gives p back."""
+        to_cartesian(s, d) gives p back. Compiled, or `refine_numpy` when kernels are off."""
+        if not _jit.enabled():
+            return self.refine_numpy(p, s, iters)
+        p = np.ascontiguousarray(p, dtype=np.float64)
+        s = np.ascontiguousarray(s, dtype=np.float64)
+        return frenet_kernels.refine_kernel(*self._kernel_path, p, s, int(iters))
+
+    def refine_numpy(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:
+        """Twin of refine's kernel."""
         dh = self._heading_rate
         last = len(dh) - 1
         lo, hi = self.s[0], self.s[-1]

@@ -112,7 +112,8 @@ def jit(example: Callable[[], tuple] | None = None, **options) -> Callable[[Call
 def warm_up() -> float:
     """Compile every registered kernel, or load it from the cache; seconds taken, without
     numba's import. 0.0 when the kernels are switched off."""
-    from . import registry  # noqa: F401  (importing the metrics registers their kernels)
+    from .. import frenet_kernels  # noqa: F401  (importing a module registers its kernels)
+    from . import registry  # noqa: F401
 
     if not enabled():
         return 0.0

@@ -1,0 +1,165 @@
+"""Compiled kernels of the reference path's Frenet frame, beside their numpy twins.
+
+`project_kernel` is `ReferencePath.to_frenet` (nearest-segment search over bounding discs
+of segment blocks, then Newton refinement) and `refine_kernel` its refinement alone; both
+repeat the twins' arithmetic in the same order (numpy's interpolation formula included),
+so they return the same bits. The twins (`ReferencePath.to_frenet_numpy`,
+`ReferencePath.refine_numpy`) are the oracles of the kernels' tests and run when compiled
+kernels are switched off (`OCCLUSCOPE_NO_JIT`, see core.metrics._jit).
+
+A planning step projects a few points a dozen times; numpy's per-call overhead made that
+about a tenth of the step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .metrics import _jit
+
+
+@_jit.jit(error_model="numpy")
+def _interp(x, xp, fp):
+    """np.interp(x, xp, fp) for one x inside [xp[0], xp[-1]] (xp increasing): the same
+    index and formula as numpy's."""
+    if math.isnan(x):
+        return x
+    n = xp.shape[0]
+    j = np.searchsorted(xp, x, side="right") - 1
+    if j >= n - 1:
+        return fp[n - 1]
+    if j < 0:
+        return fp[0]
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if math.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@_jit.jit(error_model="numpy")
+def _clip(v, lo, hi):
+    """np.clip for one value (NaN stays NaN)."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+def _refine_example() -> tuple:
+    s = np.arange(4.0)
+    xy = np.column_stack([s, np.zeros(4)])
+    return xy[:, 0].copy(), xy[:, 1].copy(), np.zeros(4), s, np.zeros(3), xy[:2], s[:2], 4
+
+
+@_jit.jit(example=_refine_example, error_model="numpy")
+def refine_kernel(vx, vy, hu, sv, rate, p, s0, iters):
+    """ReferencePath.refine: Newton steps on (p - c(s)) . t(s) = 0 for the points p (K, 2)
+    from arc lengths s0 (K,), all points together until every one has converged (as the
+    twin); the path's vertices vx, vy, unwrapped heading hu at arc lengths sv, heading rate
+    per segment `rate`. Returns (s, d)."""
+    k = p.shape[0]
+    s = s0.copy()
+    along = np.empty(k)
+    dd = np.empty(k)
+    lo, hi = sv[0], sv[-1]
+    last = rate.shape[0] - 1
+    for _ in range(iters):
+        done = True
+        for i in range(k):
+            x = _interp(s[i], sv, vx)
+            y = _interp(s[i], sv, vy)
+            h = _interp(s[i], sv, hu)
+            c, sn = math.cos(h), math.sin(h)
+            rx, ry = p[i, 0] - x, p[i, 1] - y
+            along[i] = rx * c + ry * sn
+            dd[i] = ry * c - rx * sn
+            if not abs(along[i]) < 1e-12:
+                done = False
+        if done:
+            break
+        for i in range(k):
+            j = np.searchsorted(sv, s[i], side="right") - 1
+            j = min(max(j, 0), last)
+            q = 1.0 - rate[j] * dd[i]
+            if q < 0.1:
+                q = 0.1
+            s[i] = _clip(s[i] + along[i] / q, lo, hi)
+    d = np.empty(k)
+    for i in range(k):
+        x = _interp(s[i], sv, vx)
+        y = _interp(s[i], sv, vy)
+        h = _interp(s[i], sv, hu)
+        d[i] = (p[i, 1] - y) * math.cos(h) - (p[i, 0] - x) * math.sin(h)
+    return s, d
+
+
+def _project_example() -> tuple:
+    vx, vy, hu, sv, rate, p, _, _ = _refine_example()
+    seg = (vx[:-1], vy[:-1], np.diff(vx), np.diff(vy), np.ones(3), np.ones(3))
+    blocks = (np.ones(1), np.zeros(1), np.full(1, 2.0), np.zeros(1, np.int64), np.full(1, 3))
+    return (vx, vy, hu, sv, rate, *(np.ascontiguousarray(a) for a in seg), *blocks, p)
+
+
+@_jit.jit(example=_project_example, error_model="numpy")
+def project_kernel(vx, vy, hu, sv, rate, ax, ay, abx, aby, inv_ab2, seglen, bcx, bcy, brad,
+                   bstart, bcount, p):  # fmt: skip
+    """ReferencePath.to_frenet without max_distance: (s, d, inside) of the points p (K, 2).
+    Per point the blocks of segments whose bounding disc may hold the nearest point, the
+    first segment of smallest distance among theirs, its foot; then the Newton refinement
+    of the inside points, jointly."""
+    k = p.shape[0]
+    last = ax.shape[0] - 1
+    nb = bcx.shape[0]
+    s_out = np.empty(k)
+    d_out = np.empty(k)
+    inside = np.empty(k, dtype=np.bool_)
+    db = np.empty(nb)
+    for i in range(k):
+        px, py = p[i, 0], p[i, 1]
+        ub = np.inf
+        for b in range(nb):
+            dbx = px - bcx[b]
+            dby = py - bcy[b]
+            db[b] = math.sqrt(dbx * dbx + dby * dby)
+            u = db[b] + brad[b]
+            if u < ub:
+                ub = u
+        bound = ub + 1e-6 * (1.0 + ub)
+        jb, best = 0, np.inf
+        for b in range(nb):
+            if not db[b] - brad[b] <= bound:
+                continue
+            for j in range(bstart[b], bstart[b] + bcount[b]):
+                apx = px - ax[j]
+                apy = py - ay[j]
+                u = (apx * abx[j] + apy * aby[j]) * inv_ab2[j]
+                uc = _clip(u, 0.0, 1.0)
+                fx = apx - uc * abx[j]
+                fy = apy - uc * aby[j]
+                dist2 = fx * fx + fy * fy
+                if dist2 < best:
+                    best, jb = dist2, j
+        apx = px - ax[jb]
+        apy = py - ay[jb]
+        uj = (apx * abx[jb] + apy * aby[jb]) * inv_ab2[jb]
+        ucj = _clip(uj, 0.0, 1.0)
+        fx = apx - ucj * abx[jb]
+        fy = apy - ucj * aby[jb]
+        cross = abx[jb] * apy - aby[jb] * apx
+        s_out[i] = sv[jb] + ucj * seglen[jb]
+        d_out[i] = np.sign(cross) * math.sqrt(fx * fx + fy * fy)
+        inside[i] = not ((jb == 0 and uj < 0) or (jb == last and uj > 1))
+    m = np.flatnonzero(inside)
+    if m.size:
+        s_m, d_m = refine_kernel(vx, vy, hu, sv, rate, p[m], s_out[m], 4)
+        s_out[m] = s_m
+        d_out[m] = d_m
+    return s_out, d_out, inside
