@@ -89,6 +89,12 @@ def _segment_blocks(xy: np.ndarray) -> tuple[np.ndarray, ...]:
     return cx, cy, rad, start, count
 
 
+def _writable(a: np.ndarray) -> np.ndarray:
+    """a as a writable C-contiguous float64 array (a copy only if it is not one)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
 @dataclass(frozen=True)
 class ReferencePath:
     """A resampled reference path.
@@ -123,10 +129,11 @@ class ReferencePath:
         segments = (xy[:-1, 0], xy[:-1, 1], abx, aby, inv_ab2, np.sqrt(ab2))
         object.__setattr__(self, "_segments", segments)
         object.__setattr__(self, "_blocks", _segment_blocks(xy))
-        c = np.ascontiguousarray
-        path = (c(xy[:, 0]), c(xy[:, 1]), hu, self.s, self._heading_rate)
-        object.__setattr__(self, "_kernel_path", path)
-        object.__setattr__(self, "_kernel_search", tuple(c(a) for a in segments + self._blocks))
+        # writable contiguous copies for the kernels (numba compiles read-only arrays apart)
+        path = (xy[:, 0], xy[:, 1], hu, self.s, self._heading_rate)
+        object.__setattr__(self, "_kernel_path", tuple(np.array(a) for a in path))
+        search = tuple(np.array(a) for a in segments + self._blocks)
+        object.__setattr__(self, "_kernel_search", search)
 
     @staticmethod
     def from_polyline(
@@ -187,13 +194,14 @@ class ReferencePath:
         Returns s, d (shape xy.shape[:-1]) and a mask `inside`, False where the foot of the
         perpendicular falls before the start or past the end of the path, or where |d|
         exceeds max_distance. Outside points still get the nearest-point values. Compiled
-        (core.frenet_kernels), or its numpy twin `to_frenet_numpy` when kernels are off.
+        (core.frenet_kernels), or its numpy twin `to_frenet_numpy` when kernels are off
+        (which works on `chunk` points at a time).
         """
         if not _jit.enabled():
-            return self.to_frenet_numpy(xy, max_distance)
+            return self.to_frenet_numpy(xy, max_distance, chunk)
         pts = np.asarray(xy, dtype=np.float64)
         shape = pts.shape[:-1]
-        pts = np.ascontiguousarray(pts.reshape(-1, 2))
+        pts = _writable(pts.reshape(-1, 2))
         s, d, inside = frenet_kernels.project_kernel(*self._kernel_path, *self._kernel_search, pts)
         inside &= np.abs(d) <= max_distance
         return s.reshape(shape), d.reshape(shape), inside.reshape(shape)
@@ -278,8 +286,7 @@ class ReferencePath:
         to_cartesian(s, d) gives p back. Compiled, or `refine_numpy` when kernels are off."""
         if not _jit.enabled():
             return self.refine_numpy(p, s, iters)
-        p = np.ascontiguousarray(p, dtype=np.float64)
-        s = np.ascontiguousarray(s, dtype=np.float64)
+        p, s = _writable(p), _writable(s)
         return frenet_kernels.refine_kernel(*self._kernel_path, p, s, int(iters))
 
     def refine_numpy(self, p: np.ndarray, s: np.ndarray, iters: int = 4) -> tuple[np.ndarray, ...]:

@@ -238,7 +238,10 @@ def test_warm_up_compiles_every_kernel_once_for_the_real_argument_types():
     trajs, preds, ego = synthetic_case(50, 30, 4)
     evaluate(trajs, preds, ego, ["btn"])
     for kernel in _jit.KERNELS.values():
-        assert len(kernel.dispatcher().signatures) == 1, kernel.__name__
+        assert len(kernel.dispatcher().signatures) == 1, (
+            kernel.__name__,
+            kernel.dispatcher().signatures,
+        )
 
 
 def test_warm_up_is_free_when_switched_off(monkeypatch):
