@@ -21,13 +21,20 @@ from .metrics import _jit
 
 
 @_jit.jit(error_model="numpy")
-def _interp(x, xp, fp):
-    """np.interp(x, xp, fp) for one x inside [xp[0], xp[-1]] (xp increasing): the same
-    index and formula as numpy's."""
+def _index(x, xp):
+    """The interval of xp (increasing) that np.interp uses for x: j with xp[j] <= x <
+    xp[j + 1], -1 below xp[0], len(xp) - 1 at or above its end (and for NaN)."""
+    if math.isnan(x):
+        return xp.shape[0] - 1
+    return np.searchsorted(xp, x, side="right") - 1
+
+
+@_jit.jit(error_model="numpy")
+def _interp_at(j, x, xp, fp):
+    """np.interp(x, xp, fp) in the interval j = _index(x, xp): numpy's formula."""
     if math.isnan(x):
         return x
     n = xp.shape[0]
-    j = np.searchsorted(xp, x, side="right") - 1
     if j >= n - 1:
         return fp[n - 1]
     if j < 0:
@@ -74,9 +81,10 @@ def refine_kernel(vx, vy, hu, sv, rate, p, s0, iters):
     for _ in range(iters):
         done = True
         for i in range(k):
-            x = _interp(s[i], sv, vx)
-            y = _interp(s[i], sv, vy)
-            h = _interp(s[i], sv, hu)
+            j = _index(s[i], sv)
+            x = _interp_at(j, s[i], sv, vx)
+            y = _interp_at(j, s[i], sv, vy)
+            h = _interp_at(j, s[i], sv, hu)
             c, sn = math.cos(h), math.sin(h)
             rx, ry = p[i, 0] - x, p[i, 1] - y
             along[i] = rx * c + ry * sn
@@ -94,9 +102,10 @@ def refine_kernel(vx, vy, hu, sv, rate, p, s0, iters):
             s[i] = _clip(s[i] + along[i] / q, lo, hi)
     d = np.empty(k)
     for i in range(k):
-        x = _interp(s[i], sv, vx)
-        y = _interp(s[i], sv, vy)
-        h = _interp(s[i], sv, hu)
+        j = _index(s[i], sv)
+        x = _interp_at(j, s[i], sv, vx)
+        y = _interp_at(j, s[i], sv, vy)
+        h = _interp_at(j, s[i], sv, hu)
         d[i] = (p[i, 1] - y) * math.cos(h) - (p[i, 0] - x) * math.sin(h)
     return s, d
 
@@ -163,3 +172,80 @@ def project_kernel(vx, vy, hu, sv, rate, ax, ay, abx, aby, inv_ab2, seglen, bcx,
         s_out[m] = s_m
         d_out[m] = d_m
     return s_out, d_out, inside
+
+
+# --------------------------------------------------------------- Frenet to Cartesian
+
+
+def _ref_at_example() -> tuple:
+    vx, vy, hu, sv, _, _, _, _ = _refine_example()
+    return vx, vy, hu, sv, np.zeros(4), np.zeros(4), np.zeros((2, 3))
+
+
+@_jit.jit(example=_ref_at_example, error_model="numpy")
+def ref_at_kernel(vx, vy, hu, sv, kappa, dkappa, s):
+    """planner.frenet._ref_at: (x, y, heading, sin, cos, kappa, dkappa) of the path at the
+    arc lengths s (R, T), extended along the end tangents beyond its ends (as
+    ReferencePath.sample, whose arithmetic it repeats)."""
+    rows, steps = s.shape
+    out = np.empty((7, rows, steps))
+    lo, hi = sv[0], sv[-1]
+    for i in range(rows):
+        for t in range(steps):
+            si = s[i, t]
+            sc = _clip(si, lo, hi)
+            j = _index(sc, sv)
+            x = _interp_at(j, sc, sv, vx)
+            y = _interp_at(j, sc, sv, vy)
+            h = _interp_at(j, sc, sv, hu)
+            over = si - sc
+            x = x + over * math.cos(h)
+            y = y + over * math.sin(h)
+            hw = (h + np.pi) % (2 * np.pi) - np.pi
+            out[0, i, t] = x
+            out[1, i, t] = y
+            out[2, i, t] = hw
+            out[3, i, t] = math.sin(hw)
+            out[4, i, t] = math.cos(hw)
+            out[5, i, t] = _interp_at(j, sc, sv, kappa)
+            out[6, i, t] = _interp_at(j, sc, sv, dkappa)
+    return out
+
+
+def _cartesian_example() -> tuple:
+    ref = np.zeros((1, 3))
+    st = np.zeros((2, 3))
+    return (np.zeros(2, np.int64), ref, ref, ref, ref, ref + 1.0, ref, ref,
+            st, st, st, st, st, 0.05)  # fmt: skip
+
+
+@_jit.jit(example=_cartesian_example, error_model="numpy")
+def cartesian_kernel(rows, xr, yr, hr, sin_r, cos_r, kr, dkr, s_dot, s_ddot, d, dp, dpp, q_min):
+    """planner.frenet._cartesian (Werling's transformation) for states (N, T) whose row i
+    lies on the reference sampled in row rows[i] of xr .. dkr (R, T); the same arithmetic.
+    (x, y, heading, v, a, kappa) stacked as (6, N, T); NaN where 1 - kappa_ref d < q_min."""
+    n, steps = d.shape
+    out = np.empty((6, n, steps))
+    for i in range(n):
+        j = rows[i]
+        for t in range(steps):
+            di, dpi, dppi = d[i, t], dp[i, t], dpp[i, t]
+            sd, sdd = s_dot[i, t], s_ddot[i, t]
+            k, dk = kr[j, t], dkr[j, t]
+            q = 1.0 - k * di
+            if not q >= q_min:
+                for f in range(6):
+                    out[f, i, t] = np.nan
+                continue
+            r = math.sqrt(q * q + dpi * dpi)
+            cos_t = q / r
+            kd = dk * di + k * dpi
+            kappa = ((dppi + kd * dpi / q) * (cos_t * cos_t) / q + k) * cos_t / q
+            dth_p = r * kappa - k
+            out[0, i, t] = xr[j, t] - di * sin_r[j, t]
+            out[1, i, t] = yr[j, t] + di * cos_r[j, t]
+            out[2, i, t] = (hr[j, t] + math.atan2(dpi, q) + np.pi) % (2 * np.pi) - np.pi
+            out[3, i, t] = sd * r
+            out[4, i, t] = sdd * r + (sd * sd) * (r / q) * (dpi * dth_p - kd)
+            out[5, i, t] = kappa
+    return out

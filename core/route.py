@@ -134,6 +134,7 @@ class ReferencePath:
         object.__setattr__(self, "_kernel_path", tuple(np.array(a) for a in path))
         search = tuple(np.array(a) for a in segments + self._blocks)
         object.__setattr__(self, "_kernel_search", search)
+        object.__setattr__(self, "_kernel_curvature", (np.array(self.kappa), np.array(self.dkappa)))
 
     @staticmethod
     def from_polyline(

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..route import ReferencePath
+from .. import frenet_kernels
+from ..metrics import _jit
+from ..route import ReferencePath, _writable
 from ..shapes import wrap_angle
 from ..types import EgoState
 
@@ -120,18 +122,46 @@ def frenet_to_cartesian(
     path's curvature centre (1 - kappa_ref d < 0.05) come out NaN. A negative s_dot
     gives a negative v (reversing).
     """
-    return _cartesian(_ref_at(ref, s), s_dot, s_ddot, d, d_prime, d_pprime)
+    refs = _ref_at(ref, s)
+    states = (s_dot, s_ddot, d, d_prime, d_pprime)
+    if np.ndim(s) == 2 and all(np.shape(z) == np.shape(s) for z in states):
+        return _cartesian_rows(refs, np.arange(np.shape(s)[0]), *states)
+    return _cartesian(refs, *states)
 
 
 def _ref_at(ref: ReferencePath, s: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(x, y, heading, sin, cos, kappa, dkappa) of the reference path at s."""
+    """(x, y, heading, sin, cos, kappa, dkappa) of the reference path at s; compiled
+    (core.frenet_kernels.ref_at_kernel) for (R, T) arrays, the same values."""
+    s = np.asarray(s, dtype=np.float64)
+    if s.ndim == 2 and _jit.enabled():
+        out = frenet_kernels.ref_at_kernel(
+            *ref._kernel_path[:4], *ref._kernel_curvature, _writable(s)
+        )
+        return tuple(out)
     xr, yr, hr, kr, dkr = ref.sample(s)
     return xr, yr, hr, np.sin(hr), np.cos(hr), kr, dkr
 
 
+def _cartesian_rows(refs, rows: np.ndarray, s_dot, s_ddot, d, dp, dpp) -> tuple[np.ndarray, ...]:
+    """_cartesian for states (N, T) whose row i lies on row rows[i] of the reference as
+    `_ref_at` sampled it (R, T): compiled, or the twin on the expanded reference."""
+    if not _jit.enabled():
+        return _cartesian(tuple(z[rows] for z in refs), s_dot, s_ddot, d, dp, dpp)
+    st = (_writable(z) for z in (s_dot, s_ddot, d, dp, dpp))
+    rf = (_writable(z) for z in refs)
+    out = frenet_kernels.cartesian_kernel(_writable_int(rows), *rf, *st, _Q_MIN)
+    return tuple(out)
+
+
+def _writable_int(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    return a if a.flags.writeable else a.copy()
+
+
 def _cartesian(refs, s_dot, s_ddot, d, dp, dpp) -> tuple[np.ndarray, ...]:
     """Werling's Frenet-to-Cartesian transformation with the reference sampled as
-    `_ref_at` returns it (broadcasting against the state arrays)."""
+    `_ref_at` returns it (broadcasting against the state arrays); the numpy twin of
+    core.frenet_kernels.cartesian_kernel."""
     xr, yr, hr, sin_r, cos_r, kr, dkr = refs
     d, dp, dpp, s_dot, s_ddot = (np.asarray(z, dtype=float) for z in (d, dp, dpp, s_dot, s_ddot))
     x = xr - d * sin_r

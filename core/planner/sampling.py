@@ -24,7 +24,7 @@ from ..conflict import ConflictZones
 from ..route import ReferencePath
 from ..types import Batched, EgoParams, PhantomPredictions, TrajectoryBatch
 from .config import PlannerConfig
-from .frenet import _V_EPS, FrenetState, _cartesian, _ref_at, frenet_to_cartesian
+from .frenet import _V_EPS, FrenetState, _cartesian_rows, _ref_at, frenet_to_cartesian
 from .polynomials import (
     _int_sq,
     _lateral_in_s,
@@ -103,7 +103,7 @@ def sample(
     jerk_lon_sq = _int_sq(cl[3:], lt, first=3)
     run = quartic_end_distance(cl, lt)
     low = s_dot.min(axis=1) < cfg.low_speed
-    refs = tuple(z[lrow] for z in _ref_at(ref, s))
+    refs = _ref_at(ref, s)  # (nt * nv, T); candidate i lies on row lrow[i]
     s, s_dot, s_ddot, jerk_lon = s[lrow], s_dot[lrow], s_ddot[lrow], jerk_lon[lrow]
     lat_in_s = low[lrow]
 
@@ -138,7 +138,7 @@ def sample(
         jerk_lat[il] = pppi * sd**3 + 3 * ppi * sd * sdd + pi * sj
         jerk_lat_sq[il] = (jerk_lat[il] ** 2) @ _trapezoid(t)
 
-    x, y, heading, v, a, kappa = _cartesian(refs, s_dot, s_ddot, d, dp, dpp)
+    x, y, heading, v, a, kappa = _cartesian_rows(refs, lrow, s_dot, s_ddot, d, dp, dpp)
     traj = TrajectoryBatch(t=t, x=x, y=y, heading=heading, v=v, a=a, kappa=kappa, s=s, d=d)
     return Candidates(
         traj=traj,

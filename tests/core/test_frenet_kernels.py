@@ -113,3 +113,27 @@ def test_shapes_and_the_switch():
     assert one[0].shape == ()
     empty = ref.to_frenet(np.zeros((0, 2)))
     assert empty[0].shape == (0,)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), kind=st.sampled_from(["straight", "hairpin", "curve"]))
+def test_frenet_to_cartesian_equals_its_twin(seed, kind):
+    """Reference sampled beyond both ends, offsets up to and past the curvature centre
+    (NaN there), reversing and standing states, a row map with repeats."""
+    from occluscope.core.planner import frenet
+
+    ref = _path(seed, kind)  # the hairpin's 3 m radius puts d = 20 past its centre
+    rng = np.random.default_rng(seed)
+    r, n, steps = 5, 12, 8
+    s = rng.uniform(-10.0, ref.length + 10.0, (r, steps))
+    rows = rng.integers(0, r, n)
+    states = [rng.normal(0, 3, (n, steps)) for _ in range(5)]
+    states[2] = rng.choice([0.0, 1.0, 20.0], (n, 1)) * rng.normal(0, 1, (n, steps))
+    refs = frenet._ref_at(ref, s)
+    twin_refs = _twin(frenet._ref_at, ref, s)
+    for k, t in zip(refs, twin_refs, strict=True):
+        assert np.array_equal(k, t, equal_nan=True)
+    kernel = frenet._cartesian_rows(refs, rows, *states)
+    twin = _twin(frenet._cartesian_rows, refs, rows, *states)
+    for k, t in zip(kernel, twin, strict=True):
+        assert k.shape == (n, steps) and np.array_equal(k, t, equal_nan=True)
