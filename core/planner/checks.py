@@ -7,8 +7,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..metrics import evaluate
+from ..metrics import _jit, evaluate
 from ..types import EgoParams, PhantomPredictions, TrajectoryBatch
+from . import kernels
 from .config import PlannerConfig
 from .sampling import Candidates
 
@@ -83,8 +84,24 @@ class Reasons:
 
 
 def feasibility(c: Candidates | TrajectoryBatch, ego: EgoParams, cfg: PlannerConfig) -> Feasibility:
-    """Kinematic feasibility of every candidate."""
+    """Kinematic feasibility of every candidate: compiled (planner.kernels), or
+    `feasibility_numpy` when kernels are off."""
     tr = c.traj if isinstance(c, Candidates) else c
+    if not _jit.enabled():
+        return feasibility_numpy(tr, ego, cfg)
+    dt = float(tr.t[1] - tr.t[0]) if tr.steps > 1 else cfg.dt
+    limits = np.array(
+        [ego.max_decel, ego.max_accel, cfg.speed_tolerance, ego.max_speed, ego.max_curvature,
+         ego.max_curvature_rate, ego.max_yaw_rate, ego.max_lat_accel]
+    )  # fmt: skip
+    m = kernels.feasibility_kernel(tr.x, tr.y, tr.heading, tr.v, tr.a, tr.kappa, dt, limits, 1e-9)
+    finite, accel, speed, curvature, curvature_rate, yaw_rate, lat_accel = m
+    ok = finite & accel & speed & curvature & curvature_rate & yaw_rate & lat_accel
+    return Feasibility(accel, speed, curvature, curvature_rate, yaw_rate, lat_accel, finite, ok)
+
+
+def feasibility_numpy(tr: TrajectoryBatch, ego: EgoParams, cfg: PlannerConfig) -> Feasibility:
+    """Twin of kernels.feasibility_kernel."""
     dt = float(tr.t[1] - tr.t[0]) if tr.steps > 1 else cfg.dt
     tol = 1e-9
     state = np.stack([tr.x, tr.y, tr.heading, tr.v, tr.a, tr.kappa])

@@ -26,7 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..types import EgoParams, PhantomPredictions
+from ..metrics import _jit
+from ..types import EgoParams, PhantomPredictions, TrajectoryBatch
+from . import kernels
 from .checks import _check_grid, _metric_column
 from .config import PlannerConfig
 from .sampling import Candidates
@@ -69,27 +71,17 @@ def costs(
     """Weighted costs of every candidate against the detected obstacles' predictions
     (`table`: an `obstacle_table` to reuse)."""
     tr = c.traj
-    raw = {
-        "jerk_lat": c.jerk_lat_sq,
-        "jerk_lon": c.jerk_lon_sq,
-        "distance_ref": np.sum(tr.d**2, axis=1),
-        "velocity": np.sum((tr.v - cfg.desired_speed) ** 2, axis=1),
-    }
-    if obstacles is None or obstacles.n == 0:
+    raw = {"jerk_lat": c.jerk_lat_sq, "jerk_lon": c.jerk_lon_sq}
+    present = obstacles is not None and obstacles.n > 0
+    if present:
+        _check_grid(tr, obstacles)
+    state = state_costs(tr, cfg, obstacles if present else None)
+    raw["distance_ref"], raw["velocity"] = state[0], state[1]
+    if not present:
         raw["distance_obstacles"] = np.zeros(tr.n)
         raw["collision_prob"] = np.zeros(tr.n)
     else:
-        _check_grid(tr, obstacles)
-        dx = obstacles.x[None] - tr.x[:, None]
-        dy = obstacles.y[None] - tr.y[:, None]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        np.sqrt(dx, out=dx)
-        dx *= -1.0 / cfg.obstacle_scale
-        near = np.exp(dx, out=dx)
-        near[np.isnan(near)] = 0.0  # steps at which an obstacle is absent
-        raw["distance_obstacles"] = near.sum(axis=(1, 2))
+        raw["distance_obstacles"] = state[2]
         cp = _metric_column(tr, obstacles, ego, "cp", table)
         raw["collision_prob"] = np.where(np.isnan(cp), 1.0, cp)  # undefined: assume the worst
     weights = {
@@ -103,3 +95,51 @@ def costs(
     weighted = {n: weights[n] * raw[n] for n in Costs.term_names}
     total = np.sum([weighted[n] for n in Costs.term_names], axis=0)
     return Costs(**weighted, total=total, raw=raw)
+
+
+def state_costs(
+    tr: TrajectoryBatch, cfg: PlannerConfig, obstacles: PhantomPredictions | None
+) -> np.ndarray:
+    """(3, N) unweighted distance_ref, velocity and distance_obstacles terms (0 without
+    obstacles): compiled (planner.kernels), or `state_costs_numpy` when kernels are off."""
+    if not _jit.enabled():
+        return state_costs_numpy(tr, cfg, obstacles)
+    if obstacles is None:
+        if tr.steps not in _NONE:
+            _NONE[tr.steps] = _readonly((0, tr.steps))
+        ox = oy = _NONE[tr.steps]
+    else:
+        ox, oy = obstacles.x, obstacles.y
+    return kernels.state_costs_kernel(
+        tr.x, tr.y, tr.d, tr.v, float(cfg.desired_speed), ox, oy, float(cfg.obstacle_scale)
+    )
+
+
+_NONE: dict[int, np.ndarray] = {}  # empty read-only (0, T) obstacle arrays
+
+
+def _readonly(shape: tuple[int, int]) -> np.ndarray:
+    a = np.zeros(shape)
+    a.setflags(write=False)
+    return a
+
+
+def state_costs_numpy(
+    tr: TrajectoryBatch, cfg: PlannerConfig, obstacles: PhantomPredictions | None
+) -> np.ndarray:
+    """Twin of kernels.state_costs_kernel."""
+    out = np.zeros((3, tr.n))
+    out[0] = np.sum(tr.d**2, axis=1)
+    out[1] = np.sum((tr.v - cfg.desired_speed) ** 2, axis=1)
+    if obstacles is not None:
+        dx = obstacles.x[None] - tr.x[:, None]
+        dy = obstacles.y[None] - tr.y[:, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        np.sqrt(dx, out=dx)
+        dx *= -1.0 / cfg.obstacle_scale
+        near = np.exp(dx, out=dx)
+        near[np.isnan(near)] = 0.0  # steps at which an obstacle is absent
+        out[2] = near.sum(axis=(1, 2))
+    return out
