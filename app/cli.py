@@ -138,6 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         allocator.tune()
+        if args.command in ("run", "sweep", "serve"):  # they evaluate metrics soon
+            from occluscope.core.metrics import _jit
+
+            _jit.warm_up_in_background(("commonroad.common.file_reader",))
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.showwarning = _one_line_warning
         return _dispatch(args)

@@ -34,8 +34,11 @@ evaluate a metric do not pay its import time (about 0.4 s).
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import importlib
 import os
+import threading
 import time
 import types
 from collections.abc import Callable
@@ -107,6 +110,26 @@ def jit(example: Callable[[], tuple] | None = None, **options) -> Callable[[Call
         return wrapped
 
     return deco
+
+
+def warm_up_in_background(also_import: tuple[str, ...] = ()) -> threading.Thread | None:
+    """Start warm_up (after importing the modules `also_import`, e.g. slow imports the
+    caller will need) in a daemon thread and return it, so that loading the kernels
+    overlaps the caller's own start-up (numba's import and the code cache's first load
+    take about a second, much of it outside the GIL); None when kernels are switched off.
+    Calls of a kernel meanwhile wait for it (numba compiles under one lock)."""
+    if not enabled():
+        return None
+
+    def run() -> None:
+        with contextlib.suppress(Exception):  # the kernels then load on first use
+            for name in also_import:
+                importlib.import_module(name)
+            warm_up()
+
+    thread = threading.Thread(target=run, name="occluscope-warm-up", daemon=True)
+    thread.start()
+    return thread
 
 
 def warm_up() -> float:
