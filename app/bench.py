@@ -1,8 +1,12 @@
 """`occluscope bench`: every stage timed on the bundled scenarios, beside the paper's figures.
 
-Reports per stage (min, p25, median, p75, max in ms), scaling of the metrics with the
-number of trajectories and of phantom predictions, closed-loop real-time factors with and
-without recording, and the machine. No test asserts a time; targets are printed as such.
+Reports per stage (min, p25, median, p75, max in ms; scenario loading included), scaling of
+the metrics with the number of trajectories and of phantom predictions, closed-loop
+real-time factors with and without recording, a closed loop with 3,000 candidates per
+step, the compiled kernels' first-call cost (cold: compiled into a fresh cache; warm:
+loaded from it; and how soon a run's first step starts after launch), optionally the
+median step over a folder of CommonRoad files (`--corpus DIR`), and the machine. No test
+asserts a time; targets are printed as such.
 """
 
 from __future__ import annotations
@@ -10,8 +14,12 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
+import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +29,7 @@ from occluscope import scenarios
 from occluscope.core import allocator
 from occluscope.core.assess import Thresholds, judge
 from occluscope.core.metrics import evaluate, metric_names, synthetic_case
+from occluscope.core.planner import PlannerConfig
 from occluscope.core.simulation import SimConfig, simulate
 
 from .common import Progress, UserError, atomic_write_text, check_writable, load_scenario
@@ -41,9 +50,15 @@ PAPER = {
 TARGETS = {
     "observe": 5.0,  # sensor model + spawn points + phantom prediction, median per step
     "metrics+verdict 1000x30x4": 10.0,
-    "step": 15.0,  # full closed-loop step, median
+    "step": 8.0,  # full closed-loop step on the bundled scenarios, median
+    "corpus step": 12.0,  # full closed-loop step over a folder of real files, median
+    "step 3000 candidates": 30.0,  # full closed-loop step with 3,000 candidates, median
+    "first step after launch": 1500.0,  # `occluscope run`, kernels in a warm cache
     "real_time_factor": 10.0,  # each bundled scenario, at least
 }
+
+# 8 x 25 x 15 = 3,000 candidates per step (plus the loop's extra ones)
+PLANNER_3000 = PlannerConfig(n_t=8, n_v=25, n_d=15)
 
 # Limits that make the ego react to blind spots in every bundled scenario.
 BENCH_THRESHOLDS = {"risk": 0.01}
@@ -107,7 +122,7 @@ def speed_probe() -> float:
     return best * 1e3
 
 
-def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
+def bench(quick: bool = False, progress: bool = True, corpus: str | None = None) -> dict[str, Any]:
     names = [n for n in scenarios.names() if scenarios.path_of(n).is_file()]
     if not names:
         raise UserError("no bundled scenario files; run: occluscope generate")
@@ -117,7 +132,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     sizes_p = (1, 2, 4) if quick else (1, 2, 4, 8)
     repeat = 5 if quick else 20
     loop_runs = 1 if quick else 3
-    work = len(names) * 2 + len(sizes_n) + len(sizes_p) + len(metric_names()) + 1
+    work = len(names) * 2 + len(sizes_n) + len(sizes_p) + len(metric_names()) + 4 + bool(corpus)
     bar = Progress(work, "bench") if progress else None
 
     def tick(note: str) -> None:
@@ -145,6 +160,7 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         wall = float(np.median(walls))
         probe.append(speed_probe())
         tick(f"{name}")
+        cands = [f.candidates.n for f in run.frames]
         for f in run.frames:
             for k, v in f.timings.items():
                 stages.setdefault(k, []).append(v)
@@ -176,9 +192,27 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
                 "recording_s": round(rec_s, 3),
                 "recording_mb": round(rec.stat().st_size / 1e6, 2),
                 "outcome": run.outcome,
+                "candidates_median": int(np.median(cands)) if cands else 0,
+                "candidates_max": int(max(cands, default=0)),
             }
         )
         rec.unlink(missing_ok=True)
+
+    # The closed loop with 3,000 candidates per step, on the first scenario.
+    big = closed_loop_3000(names[0], quick)
+    probe.append(speed_probe())
+    tick("3000 candidates")
+    for k, v in scenario_loading(tmp, quick).items():
+        stages[k] = v
+    probe.append(speed_probe())
+    tick("scenario loading")
+    compile_ms = kernel_compile_ms(names[0], quick)
+    probe.append(speed_probe())
+    tick("compile")
+    corpus_res = corpus_steps(Path(corpus), quick) if corpus else None
+    if corpus_res is not None:
+        probe.append(speed_probe())
+        tick("corpus")
 
     # Each metric alone on real frames (per step and per trajectory).
     per_metric: dict[str, dict[str, Any]] = {}
@@ -228,6 +262,8 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         bar.close()
 
     target_metrics = next(r["median"] for r in scaling_n if r["trajectories"] == 1000)
+    rtf = [r["real_time_factor"] for r in loop if r["real_time_factor"]]
+    rtf_rec = [r["real_time_factor_with_recording"] for r in loop]
     return {
         "machine": machine(),
         "quick": quick,
@@ -239,6 +275,9 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
         "scaling_trajectories_ms": scaling_n,
         "scaling_phantoms_ms": scaling_p,
         "closed_loop": loop,
+        "closed_loop_3000": big,
+        "compile_ms": compile_ms,
+        "corpus": corpus_res,
         "speed_probe_ms": {"samples": [round(v, 3) for v in probe], **_stats(probe)},
         "paper_ms": PAPER,
         "targets_ms": {
@@ -251,7 +290,212 @@ def bench(quick: bool = False, progress: bool = True) -> dict[str, Any]:
                 target_metrics,
             ],
             "full step (median)": [TARGETS["step"], _stats(stages.get("step", [])).get("median")],
+            "corpus step (median)": [
+                TARGETS["corpus step"],
+                corpus_res["step_ms"].get("median") if corpus_res else None,
+            ],
+            "step with 3000 candidates (median)": [
+                TARGETS["step 3000 candidates"],
+                big["step_ms"].get("median"),
+            ],
+            "first step after launch": [
+                TARGETS["first step after launch"],
+                compile_ms.get("first_step_after_launch"),
+            ],
         },
+        "real_time_factor": {
+            "target": TARGETS["real_time_factor"],
+            "met": sum(v >= TARGETS["real_time_factor"] for v in rtf),
+            "met_with_recording": sum(v >= TARGETS["real_time_factor"] for v in rtf_rec),
+            "scenarios": len(loop),
+        },
+    }
+
+
+def closed_loop_3000(name: str, quick: bool) -> dict[str, Any]:
+    """Step times of one scenario planned with the 3,000-candidate grid."""
+    world = load_scenario(name)
+    cfg = SimConfig(
+        planner=PLANNER_3000,
+        thresholds=Thresholds.from_mapping(BENCH_THRESHOLDS),
+        max_time=2.0 if quick else 6.0,
+    )
+    run = simulate(world, cfg)
+    cands = [f.candidates.n for f in run.frames]
+    return {
+        "scenario": name,
+        "steps": len(run.frames),
+        "candidates_median": int(np.median(cands)),
+        "step_ms": _stats([f.timings["step"] for f in run.frames]),
+    }
+
+
+def _grid_world(nx: int, ny: int):
+    """A bundled scenario's world on a grid of ny parallel lanes of nx lanelets of 25 m
+    (linked along and across), without obstacles."""
+    from occluscope.core import roads
+
+    lanelets = {}
+    for j in range(ny):
+        for i in range(nx):
+            lid = 1 + j * nx + i
+            centre = roads.straight((25.0 * i, 3.5 * j), 0.0, 25.0, step=5.0)
+            lanelets[lid] = roads.make_lanelet(lid, centre, 3.5)
+    roads.connect(
+        lanelets, [(1 + j * nx + i, 2 + j * nx + i) for j in range(ny) for i in range(nx - 1)]
+    )
+    roads.neighbours(
+        lanelets, [(1 + j * nx + i, 1 + (j + 1) * nx + i) for j in range(ny - 1) for i in range(nx)]
+    )
+    from occluscope.core.world import Goal
+
+    base = load_scenario(scenarios.names()[0])
+    goal = Goal(lanelets=(nx,), time=(0.0, 20.0), velocity=(0.0, 15.0))
+    problem = replace(base.problem, x=5.0, y=0.0, heading=0.0, v=8.0, time=0.0, goal=goal)
+    return replace(base, road=roads.road_map(lanelets), obstacles=(), problem=problem)
+
+
+def scenario_loading(tmp: Path, quick: bool) -> dict[str, list[float]]:
+    """ms to write and to load a CommonRoad file of a 30- and a 500-lanelet network."""
+    from occluscope.core.commonroad import load_world, write_world
+
+    out: dict[str, list[float]] = {}
+    for nx, ny in ((10, 3), (25, 20)):
+        world = _grid_world(nx, ny)
+        n = len(world.road.lanelets)
+        path = tmp / f"grid-{n}.xml"
+        out[f"write {n} lanelets"] = _time(
+            lambda w=world, p=path: write_world(w, p), 1 if quick else 3
+        )
+        load_world(path)  # imports and caches outside the timing
+        out[f"load {n} lanelets"] = _time(lambda p=path: load_world(p), 2 if quick else 5)
+        path.unlink(missing_ok=True)
+    return out
+
+
+_COMPILE_PROBE = """
+import time
+t0 = time.perf_counter()
+import numba
+t1 = time.perf_counter()
+from occluscope.core.metrics import _jit
+s = _jit.warm_up()
+print(round((t1 - t0) * 1e3, 1), round(s * 1e3, 1), len(_jit.KERNELS))
+"""
+
+_FIRST_STEP = """
+import os, sys, time
+from occluscope.app.cli import main
+from occluscope.core import simulation
+real = simulation.steps
+def steps(*a, **k):
+    it = real(*a, **k)
+    try:
+        frame = next(it)
+    except StopIteration as e:
+        return e.value
+    sys.stderr.write(f"FIRST-STEP {time.time() - frame.timings['step'] / 1e3}\\n")
+    yield frame
+    return (yield from it)
+simulation.steps = steps
+main(["run", sys.argv[1], "--max-time", "0.3"])
+"""
+
+
+def _first_step_ms(name: str, env: dict[str, str]) -> float | None:
+    """ms from launching a process that runs `occluscope run NAME` to the start of its
+    first closed-loop step."""
+    t0 = time.time()
+    r = subprocess.run(
+        [sys.executable, "-c", _FIRST_STEP, name],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    for line in r.stderr.splitlines():
+        if line.startswith("FIRST-STEP "):
+            return round((float(line.split()[1]) - t0) * 1e3, 1)
+    return None
+
+
+def kernel_compile_ms(name: str, quick: bool) -> dict[str, Any]:
+    """First-call cost of the compiled kernels, each in a fresh process: cold (compiled
+    into an empty cache folder; not in --quick, where it would take most of the minute),
+    warm (loaded from that cache, or in --quick from the usual one, which this bench has
+    just filled; best of two), the import of numba, and how soon `occluscope run` starts
+    its first step on a warm cache (best of two)."""
+    env = {k: v for k, v in os.environ.items() if k != "OCCLUSCOPE_NO_JIT"}
+
+    def probe() -> list[float]:
+        r = subprocess.run(
+            [sys.executable, "-c", _COMPILE_PROBE],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=900,
+            check=True,
+        )
+        return [float(x) for x in r.stdout.split()]
+
+    with tempfile.TemporaryDirectory(prefix="occluscope-numba-") as cache:
+        cold = None
+        if not quick:
+            env["NUMBA_CACHE_DIR"] = cache
+            cold = probe()[1]
+        results = [probe() for _ in range(2)]
+        imp, warm, count = min(r[0] for r in results), min(r[1] for r in results), results[0][2]
+        first = [_first_step_ms(name, env) for _ in range(2)]
+    first = [v for v in first if v is not None]
+    return {
+        "kernels": int(count),
+        "cold": cold,
+        "warm": warm,
+        "numba_import": imp,
+        "first_step_after_launch": min(first) if first else None,
+    }
+
+
+def corpus_steps(folder: Path, quick: bool) -> dict[str, Any]:
+    """Closed-loop step times over every *.xml in folder (the bench's limits; in --quick
+    the first 3 s of each): the median over all steps, per file its steps, median and
+    outcome, or the error that stopped it."""
+    from occluscope.core.commonroad import load_world
+
+    files = sorted(folder.glob("*.xml"))
+    if not files:
+        raise UserError(f"--corpus {folder}: no *.xml files")
+    steps_all: list[float] = []
+    rows = []
+    cfg = SimConfig(
+        thresholds=Thresholds.from_mapping(BENCH_THRESHOLDS), max_time=3.0 if quick else None
+    )
+    for path in files:
+        row: dict[str, Any] = {"file": path.name}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                run = simulate(load_world(path), cfg)
+        except Exception as e:  # noqa: BLE001 - a bad file is a row, not the end
+            row["error"] = f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
+            rows.append(row)
+            continue
+        st = [f.timings["step"] for f in run.frames]
+        steps_all += st
+        row.update(
+            steps=len(st),
+            median_ms=round(float(np.median(st)), 3) if st else None,
+            candidates_median=int(np.median([f.candidates.n for f in run.frames])) if st else 0,
+            outcome=run.outcome,
+        )
+        rows.append(row)
+    return {
+        "folder": str(folder),
+        "files": len(files),
+        "failed": sum("error" in r for r in rows),
+        "steps": len(steps_all),
+        "step_ms": _stats(steps_all),
+        "per_file": rows,
     }
 
 
@@ -325,6 +569,12 @@ def format_report(res: dict[str, Any]) -> str:
             f"{r['real_time_factor']:7.1f}{r['real_time_factor_best_run']:6.1f}"
             f"{r['real_time_factor_with_recording']:9.1f}{r['recording_mb']:8.2f}  {r['outcome']}"
         )
+    big = res.get("closed_loop_3000")
+    if big:
+        out.append(
+            f"  {big['scenario']} with {big['candidates_median']} candidates per step: median "
+            f"step {big['step_ms']['median']:.2f} ms over {big['steps']} steps"
+        )
     runs = len(res["closed_loop"][0].get("wall_runs_s", [1])) if res["closed_loop"] else 0
     out.append(
         f"  (wall, RTF: median of {runs} run(s) per scenario, best: the fastest run; "
@@ -333,15 +583,45 @@ def format_report(res: dict[str, Any]) -> str:
     rtf = [r["real_time_factor"] for r in res["closed_loop"] if r["real_time_factor"]]
     if rtf:
         met = sum(v >= TARGETS["real_time_factor"] for v in rtf)
+        rec = res.get("real_time_factor", {}).get("met_with_recording")
         out.append(
             f"real-time factor >= {TARGETS['real_time_factor']:g}: lowest {min(rtf):.1f}, "
             f"met by {met} of {len(rtf)} scenarios"
+            + (f" ({rec} with recording)" if rec is not None else "")
         )
+    cm = res.get("compile_ms")
+    if cm:
+        first = cm.get("first_step_after_launch")
+        out.append(
+            f"compiled kernels ({cm['kernels']}): cold "
+            + ("not measured (--quick)" if cm["cold"] is None else f"{cm['cold'] / 1e3:.1f} s")
+            + f" (compiled into an empty cache), warm {cm['warm'] / 1e3:.2f} s (loaded from "
+            f"it), numba's import "
+            f"{cm['numba_import'] / 1e3:.2f} s; `occluscope run` starts its first step "
+            + (f"{first / 1e3:.2f} s after launch" if first is not None else "(not measured)")
+        )
+    co = res.get("corpus")
+    if co:
+        st = co["step_ms"]
+        out.append(
+            f"corpus {co['folder']}: {co['files']} files ({co['failed']} failed), {co['steps']} "
+            f"steps, step median {st.get('median', float('nan')):.2f} ms, p75 "
+            f"{st.get('p75', float('nan')):.2f}, max {st.get('max', float('nan')):.2f}"
+        )
+        slow = sorted(
+            (r for r in co["per_file"] if r.get("median_ms") is not None),
+            key=lambda r: -r["median_ms"],
+        )[:3]
+        if slow:
+            out.append(
+                "  slowest: " + ", ".join(f"{r['file']} {r['median_ms']:.1f} ms" for r in slow)
+            )
     out.append("")
     out.append(
         "targets (ms): "
         + "; ".join(
-            f"{k} <= {t}: {v:.3f} {'ok' if v is not None and v <= t else 'MISSED'}"
+            f"{k} <= {t:g}: "
+            + ("not measured" if v is None else f"{v:.3f} {'ok' if v <= t else 'MISSED'}")
             for k, (t, v) in res["targets_ms"].items()
         )
     )
@@ -350,7 +630,10 @@ def format_report(res: dict[str, Any]) -> str:
 
 def cmd_bench(args) -> int:
     path = check_writable(Path(args.json), "JSON output") if args.json else None
-    res = bench(quick=args.quick)
+    corpus = getattr(args, "corpus", None)
+    if corpus and not Path(corpus).is_dir():
+        raise UserError(f"--corpus {corpus}: not a folder")
+    res = bench(quick=args.quick, corpus=corpus)
     print(format_report(res))
     if path:
         atomic_write_text(path, json.dumps(res, indent=1))

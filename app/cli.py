@@ -122,6 +122,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="measure every stage against the paper's figures")
     b.add_argument("--quick", action="store_true", help="a short run (well under a minute)")
     b.add_argument("--json", metavar="PATH")
+    b.add_argument("--corpus", metavar="DIR", help="also the median step over DIR's *.xml files")
 
     g = sub.add_parser("generate", help="regenerate the bundled scenario files")
     g.add_argument("--out", metavar="DIR", help="output folder (default: the package's)")

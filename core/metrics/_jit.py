@@ -136,6 +136,7 @@ def warm_up() -> float:
     """Compile every registered kernel, or load it from the cache; seconds taken, without
     numba's import. 0.0 when the kernels are switched off."""
     from .. import frenet_kernels  # noqa: F401  (importing a module registers its kernels)
+    from ..planner import kernels  # noqa: F401
     from . import registry  # noqa: F401
 
     if not enabled():

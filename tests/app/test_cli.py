@@ -148,15 +148,33 @@ def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     r = cli("bench", "--quick", "--json", str(out), timeout=600)
     assert r.returncode == 0, r.stderr
-    for word in ("machine:", "sensor", "phantoms", "metric alone", "closed loop", "targets"):
+    for word in (
+        "machine:",
+        "sensor",
+        "phantoms",
+        "metric alone",
+        "closed loop",
+        "compiled kernels",
+        "targets",
+    ):
         assert word in r.stdout
     doc = json.loads(out.read_text())
     assert [x["trajectories"] for x in doc["scaling_trajectories_ms"]] == [100, 300, 1000]
     assert doc["closed_loop"] and all(x["real_time_factor"] > 0 for x in doc["closed_loop"])
     assert all(x["real_time_factor_best_run"] >= x["real_time_factor"] for x in doc["closed_loop"])
-    # one probe before the runs, one after each scenario and each scaling size
+    # one probe before the runs, one after each scenario, after the 3,000-candidate run,
+    # the scenario loading and the compile measurement, and one after each scaling size
     probe = doc["speed_probe_ms"]
-    assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 3
+    assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 3 + 3
+    assert doc["closed_loop_3000"]["candidates_median"] >= 3000
+    assert all(x["candidates_median"] >= 308 for x in doc["closed_loop"])
+    cm = doc["compile_ms"]
+    assert cm["cold"] is None and cm["warm"] > 0 and cm["kernels"] >= 10  # no cold in --quick
+    assert cm["first_step_after_launch"] > 0
+    for k in ("load 30 lanelets", "load 500 lanelets", "write 500 lanelets"):
+        assert doc["stages_ms"][k]["median"] > 0
+    assert doc["corpus"] is None
+    assert doc["real_time_factor"]["scenarios"] == len(doc["closed_loop"])
     assert 0 < probe["min"] <= probe["median"] <= probe["max"]
     assert "machine speed probe" in r.stdout
 
@@ -195,3 +213,19 @@ def test_sweep_of_a_folder_summarizes_outcomes(tmp_path: Path) -> None:
     empty.mkdir()
     r = cli("sweep", str(empty))
     assert r.returncode == 2 and "holds no CommonRoad *.xml files" in r.stderr
+
+
+def test_bench_corpus_takes_a_folder_and_survives_bad_files(tmp_path: Path) -> None:
+    from occluscope.app.bench import corpus_steps
+
+    folder = tmp_path / "files"
+    folder.mkdir()
+    (folder / "a.xml").write_bytes(scenarios.path_of("right-turn-pedestrian-clear").read_bytes())
+    (folder / "broken.xml").write_text("<commonRoad")
+    res = corpus_steps(folder, quick=True)
+    assert res["files"] == 2 and res["failed"] == 1 and res["steps"] == 31
+    ok = next(r for r in res["per_file"] if r["file"] == "a.xml")
+    assert ok["steps"] == 31 and ok["median_ms"] > 0 and ok["candidates_median"] >= 308
+    assert "error" in next(r for r in res["per_file"] if r["file"] == "broken.xml")
+    r = cli("bench", "--quick", "--corpus", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and "not a folder" in r.stderr
