@@ -312,16 +312,27 @@ def _cp_example() -> tuple:
 def cp_kernel(ex, ey, ec, es, px, py, sxx, syy, sxy, ha, hb, reach2, step_ok):
     """(N, P, T) collision probability: the Gaussian of the prediction (centre px, py,
     covariance sxx, syy, sxy) inside the ego rectangle grown to half-sides ha, hb (P, T),
-    for pairs within `reach2` (squared centre distance) at defined steps; else 0."""
+    for pairs within `reach2` (squared centre distance) at defined steps; else 0.
+
+    _rect_probability's arithmetic in three passes, so that the exponentials (most of the
+    work) run in branch-free loops over many pairs: the pairs whose Gaussian reaches the
+    rectangle with their standardised corners, then the uncorrelated probabilities, then
+    per correlation tier and node the corrections."""
     n, steps = ex.shape
     p = px.shape[0]
     cp = np.zeros((n, p, steps))
+    cap = n * p * steps
+    flat = np.empty(cap, dtype=np.int64)
+    corner = np.empty((4, cap))  # hp, hm, kp, km
+    rho = np.empty(cap)
+    m = 0
     for j in range(p):
         for t in range(steps):
             if not step_ok[j, t]:
                 continue
             qx, qy, r2 = px[j, t], py[j, t], reach2[j, t]
             xx, yy, xy = sxx[j, t], syy[j, t], sxy[j, t]
+            a, b = ha[j, t], hb[j, t]
             for i in range(n):
                 dx = qx - ex[i, t]
                 dy = qy - ey[i, t]
@@ -329,16 +340,101 @@ def cp_kernel(ex, ey, ec, es, px, py, sxx, syy, sxy, ha, hb, reach2, step_ok):
                     continue
                 c, s = ec[i, t], es[i, t]
                 cs = c * s
-                cp[i, j, t] = _rect_probability(
-                    dx * c + dy * s,
-                    dy * c - dx * s,
-                    c * c * xx + 2.0 * cs * xy + s * s * yy,
-                    s * s * xx - 2.0 * cs * xy + c * c * yy,
-                    cs * (yy - xx) + (c * c - s * s) * xy,
-                    ha[j, t],
-                    hb[j, t],
-                )
+                mx = dx * c + dy * s
+                my = dy * c - dx * s
+                sx = math.sqrt(max(c * c * xx + 2.0 * cs * xy + s * s * yy, 0.0))
+                sy = math.sqrt(max(s * s * xx - 2.0 * cs * xy + c * c * yy, 0.0))
+                tiny = 1e-12 * (1.0 + max(sx, sy) + abs(a) + abs(b))
+                sx = max(sx, tiny)
+                sy = max(sy, tiny)
+                if abs(mx) - a > CLIP * sx or abs(my) - b > CLIP * sy:
+                    continue
+                sxy_r = cs * (yy - xx) + (c * c - s * s) * xy
+                rho[m] = min(max(sxy_r / (sx * sy), -1.0), 1.0)
+                corner[0, m] = (a - mx) / sx
+                corner[1, m] = (-a - mx) / sx
+                corner[2, m] = (b - my) / sy
+                corner[3, m] = (-b - my) / sy
+                flat[m] = (i * p + j) * steps + t
+                m += 1
+    cdf = np.empty((4, m))
+    for k in range(4):
+        for q in range(m):
+            cdf[k, q] = _ndtr_flat(corner[k, q])
+    prob = np.empty(m)
+    for q in range(m):
+        prob[q] = (cdf[0, q] - cdf[1, q]) * (cdf[2, q] - cdf[3, q])
+    # the correlated pairs, by tier
+    tier = np.full(m, -1, dtype=np.int64)
+    count = np.zeros(_TIER_UPPER.size, dtype=np.int64)
+    for q in range(m):
+        arho = abs(rho[q])
+        if arho > 0.0:
+            lower = 0.0
+            for k in range(_TIER_UPPER.size):
+                if arho > lower and arho <= _TIER_UPPER[k]:
+                    tier[q] = k
+                    count[k] += 1
+                    break
+                lower = _TIER_UPPER[k]
+    for k in range(_TIER_UPPER.size):
+        if count[k] == 0:
+            continue
+        sel = np.flatnonzero(tier == k)
+        u = sel.size
+        hp, hm, kp, km, r = np.empty(u), np.empty(u), np.empty(u), np.empty(u), np.empty(u)
+        for v in range(u):
+            q = sel[v]
+            hp[v], hm[v], kp[v], km[v], r[v] = (
+                corner[0, q],
+                corner[1, q],
+                corner[2, q],
+                corner[3, q],
+                rho[q],
+            )
+        sub = _TIER_SUB[k]
+        scale = np.empty(u)
+        for v in range(u):
+            scale[v] = math.asin(r[v]) if sub else r[v]
+        acc = np.zeros(u)
+        for g in range(_OFF[k], _OFF[k + 1]):
+            frac, wg = _FRAC[g], _WG[g]
+            for v in range(u):
+                if sub:
+                    sn = _taylor_sin(frac * scale[v])
+                    qf = 1.0 / (1.0 - sn * sn)
+                    weight = 1.0
+                else:
+                    sn = frac * r[v]
+                    qf = 1.0 / (1.0 - sn * sn)
+                    weight = math.sqrt(qf)
+                qf *= -0.5
+                h1, h2, k1, k2 = hp[v], hm[v], kp[v], km[v]
+                total = 0.0
+                total += _exp_neg(max(((h1 * h1 + k1 * k1) - (2.0 * h1 * k1) * sn) * qf, EXP_MIN))
+                total -= _exp_neg(max(((h2 * h2 + k1 * k1) - (2.0 * h2 * k1) * sn) * qf, EXP_MIN))
+                total -= _exp_neg(max(((h1 * h1 + k2 * k2) - (2.0 * h1 * k2) * sn) * qf, EXP_MIN))
+                total += _exp_neg(max(((h2 * h2 + k2 * k2) - (2.0 * h2 * k2) * sn) * qf, EXP_MIN))
+                acc[v] += wg * (total * weight)
+        for v in range(u):
+            prob[sel[v]] += acc[v] * scale[v] / _FOUR_PI
+    out = cp.ravel()
+    for q in range(m):
+        out[flat[q]] = min(max(prob[q], 0.0), 1.0)
     return cp
+
+
+@_jit.jit(error_model="numpy")
+def _ndtr_flat(x):
+    """gauss.ndtr for one value, without a branch (beyond 9 sigma it gives exactly 0 or 1
+    anyway: the tail vanishes against 0.5)."""
+    z = min(abs(x), 12.0)
+    t = 1.0 / (1.0 + _P * z)
+    poly = _B[0] * t + _B[1]
+    for c in _B[2:]:
+        poly = poly * t + c
+    tail = _exp_neg(-0.5 * z * z) * (_INV_SQRT_2PI * t * poly)
+    return 0.5 + math.copysign(0.5 - tail, x)
 
 
 # ----------------------------------------------------------------------------- harm, risk
