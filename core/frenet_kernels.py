@@ -249,3 +249,41 @@ def cartesian_kernel(rows, xr, yr, hr, sin_r, cos_r, kr, dkr, s_dot, s_ddot, d, 
             out[4, i, t] = sdd * r + (sd * sd) * (r / q) * (dpi * dth_p - kd)
             out[5, i, t] = kappa
     return out
+
+
+# ------------------------------------------------------------- obstacles' recorded motion
+
+
+def _states_over_example() -> tuple:
+    one = np.ones(1, np.int64)
+    return np.zeros((1, 5)), one * 0, one, np.zeros(1), np.zeros(1, bool), one * 0, np.zeros(3)
+
+
+@_jit.jit(example=_states_over_example, error_model="numpy")
+def states_over_kernel(table, first, counts, t0, static, which, k):
+    """world.Obstacle.states_over for the obstacles `which` (rows of first, counts, t0,
+    static; their states are table[first : first + counts]) at the fractional steps k (T,):
+    (len(which), T, 5), the same arithmetic."""
+    steps = k.shape[0]
+    out = np.empty((which.shape[0], steps, 5))
+    for q in range(which.shape[0]):
+        o = which[q]
+        n = counts[o]
+        base = first[o]
+        for t in range(steps):
+            rel = k[t] - t0[o]
+            lo = np.floor(rel + 1e-9)
+            frac = rel - lo
+            if frac < 1e-9:
+                frac = 0.0
+            i0 = int(min(max(lo, 0.0), n - 1.0))
+            i1 = min(i0 + 1, n - 1)
+            for c in range(5):
+                a = table[base + i0, c]
+                out[q, t, c] = a + frac * (table[base + i1, c] - a)
+            a2 = table[base + i0, 2]
+            out[q, t, 2] = a2 + frac * ((table[base + i1, 2] - a2 + np.pi) % (2 * np.pi) - np.pi)
+            if not static[o] and n > 1 and rel > n - 1 + 1e-9:
+                out[q, t, 0] = np.nan
+                out[q, t, 1] = np.nan
+    return out

@@ -259,6 +259,36 @@ class World:
             tuple(fp for _, _, fp in rows),
         )
 
+    @cached_property
+    def _state_table(self) -> tuple:
+        """Every obstacle's states in one (S, 5) array, for the batched states_over: the
+        table, each obstacle's first row and row count, t0 and static flag, and the row of
+        each id in those arrays."""
+        obs = self.obstacles
+        counts = np.array([o.states.shape[0] for o in obs], dtype=np.int64)
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        table = np.concatenate([o.states for o in obs]) if obs else np.zeros((0, 5))
+        t0 = np.array([float(o.t0) for o in obs])
+        static = np.array([o.static for o in obs], dtype=bool)
+        row = {o.id: j for j, o in enumerate(obs)}
+        return table, first, counts, t0, static, row
+
+    def states_over(self, ids: tuple[int, ...], k: np.ndarray) -> np.ndarray:
+        """(len(ids), T, 5) Obstacle.states_over of the obstacles `ids` at the fractional
+        steps k (T,), in one compiled pass (core.frenet_kernels.states_over_kernel, the
+        same arithmetic), or obstacle by obstacle when kernels are off."""
+        obs = [self.obstacle_by_id[i] for i in ids]
+        k = np.ascontiguousarray(k, dtype=np.float64)
+        from .metrics import _jit
+
+        if not _jit.enabled():
+            return np.array([o.states_over(k) for o in obs])
+        from .frenet_kernels import states_over_kernel
+
+        table, first, counts, t0, static, row = self._state_table
+        which = np.array([row[i] for i in ids], dtype=np.int64)
+        return states_over_kernel(table, first, counts, t0, static, which, k)
+
     def predict(self, ids: tuple[int, ...], time: float, t: np.ndarray) -> PhantomPredictions:
         """The obstacles' future over a planner's time grid t (s from `time`), from the
         scenario's own trajectories (the planner's prediction of what it sees), with a
@@ -268,7 +298,7 @@ class World:
             return PhantomPredictions.empty(t)
         obs = [self.obstacle_by_id[i] for i in ids]
         k = (time + t) / self.dt
-        st = np.array([o.states_over(k) for o in obs])
+        st = self.states_over(ids, k)
         p, steps = len(ids), t.shape[0]
         cov = np.zeros((p, steps, 2, 2))
         cov[..., 0, 0] = cov[..., 1, 1] = 0.1**2

@@ -74,6 +74,14 @@ def common_steps(trajs: TrajectoryBatch, preds: PhantomPredictions) -> int:
     return steps
 
 
+def _finite_rows(arrays: list[np.ndarray]) -> np.ndarray:
+    """(N,) True where every (N, T) array is finite along the whole row."""
+    ok = np.isfinite(arrays[0]).all(axis=1)
+    for a in arrays[1:]:
+        ok &= np.isfinite(a).all(axis=1)
+    return ok
+
+
 @dataclass(frozen=True)
 class Aligned:
     """Cleaned arrays on the common grid. Ego (N, T), phantoms (P, T) or (P,)."""
@@ -119,7 +127,7 @@ class Aligned:
         steps = common_steps(trajs, preds)
         t = trajs.t[:steps] - trajs.t[0]
         e = [np.asarray(getattr(trajs, f)[:, :steps]) for f in ("x", "y", "heading", "v")]
-        ego_ok = np.all(np.isfinite(np.stack(e)), axis=(0, 2))
+        ego_ok = _finite_rows(e)
         if ego_ok.all():  # the usual case: no cleaning; writable copies, as the kernels
             # are compiled for writable arrays (numba types read-only ones apart)
             ex, ey, eh, ev = (np.array(a, dtype=np.float64, order="C") for a in e)
@@ -132,8 +140,9 @@ class Aligned:
             for f in ("x", "y", "heading", "v", "occ_length", "occ_width")
         ]
         cov = np.asarray(preds.cov[:, :steps])
-        step_ok = np.all(np.isfinite(np.stack(raw)), axis=0) if p else np.zeros((0, steps), bool)
-        step_ok &= np.all(np.isfinite(cov), axis=(2, 3))
+        step_ok = np.isfinite(cov).all(axis=(2, 3))
+        for a in raw:
+            step_ok &= np.isfinite(a)
         pxr, pyr, phr, pvr, qlr, qwr = raw
         px = np.where(step_ok, pxr, FAR)
         py = np.where(step_ok, pyr, FAR)
