@@ -287,3 +287,36 @@ def states_over_kernel(table, first, counts, t0, static, which, k):
                 out[q, t, 0] = np.nan
                 out[q, t, 1] = np.nan
     return out
+
+
+# --------------------------------------------------------------------- the sensor's rays
+
+
+def _rays_example() -> tuple:
+    return np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), 50.0
+
+
+@_jit.jit(example=_rays_example, error_model="numpy")
+def cast_rays_kernel(d, ab, ao, r):
+    """sensor.cast_rays: per ray (unit direction d[k]) the nearest edge (start offset ao,
+    direction ab from the sensor) it meets at a distance in (1e-7, r), the same tests and
+    arithmetic as the twin; (distance capped at r, edge index or -1)."""
+    k, e = d.shape[0], ab.shape[0]
+    t = np.empty(k)
+    edge = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        d0, d1 = d[i, 0], d[i, 1]
+        best, bj = np.inf, 0
+        for j in range(e):
+            den = d0 * ab[j, 1] - d1 * ab[j, 0]
+            if not abs(den) > 1e-12:
+                continue
+            tt = (ao[j, 0] * ab[j, 1] - ao[j, 1] * ab[j, 0]) / den
+            w = (ao[j, 0] * d1 - ao[j, 1] * d0) / den
+            if tt > 1e-7 and w >= -1e-9 and w <= 1 + 1e-9 and tt < best:
+                best, bj = tt, j
+        if best < r:
+            t[i], edge[i] = best, bj
+        else:
+            t[i], edge[i] = r, -1
+    return t, edge

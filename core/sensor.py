@@ -236,19 +236,7 @@ class SensorModel:
         t = np.full(len(ang), r)
         hit_edge = np.full(len(ang), -1)
         if len(e):
-            ab = b - a
-            ao = a - o
-            den = d[:, None, 0] * ab[None, :, 1] - d[:, None, 1] * ab[None, :, 0]
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                tt = (ao[None, :, 0] * ab[None, :, 1] - ao[None, :, 1] * ab[None, :, 0]) / den
-                w = (ao[None, :, 0] * d[:, None, 1] - ao[None, :, 1] * d[:, None, 0]) / den
-            hit = (np.abs(den) > 1e-12) & (tt > 1e-7) & (w >= -1e-9) & (w <= 1 + 1e-9)
-            tt = np.where(hit, tt, np.inf)
-            j = np.argmin(tt, axis=1)
-            tj = tt[np.arange(len(ang)), j]
-            inner = tj < r
-            t = np.where(inner, tj, r)
-            hit_edge = np.where(inner, j, -1)
+            t, hit_edge = cast_rays(d, a, b, o, r)
         pts = o + d * t[:, None]
         # Rays landing on the same wall as both neighbours add only collinear points.
         same = (
@@ -366,6 +354,40 @@ class SensorModel:
             hit = shapely.dwithin(fps, seen_region, cfg.touch_margin)
         detected = tuple(int(i) for i in ids[hit])
         return Shadows(o, ids, fps, regions, union, frac, detected)
+
+
+def cast_rays(
+    d: np.ndarray, a: np.ndarray, b: np.ndarray, o: np.ndarray, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (K,) along each ray from o in the unit directions d (K, 2) to the first
+    edge a-b (E, 2) it meets, capped at r, and that edge's index (-1 where none is nearer
+    than r): compiled (core.frenet_kernels.cast_rays_kernel), or `cast_rays_numpy`."""
+    from .metrics import _jit
+
+    if not _jit.enabled():
+        return cast_rays_numpy(d, a, b, o, r)
+    from .frenet_kernels import cast_rays_kernel
+
+    c = np.ascontiguousarray
+    return cast_rays_kernel(c(d), c(b - a), c(a - o), float(r))
+
+
+def cast_rays_numpy(
+    d: np.ndarray, a: np.ndarray, b: np.ndarray, o: np.ndarray, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Twin of cast_rays' kernel, over the (ray, edge) matrix."""
+    ab = b - a
+    ao = a - o
+    den = d[:, None, 0] * ab[None, :, 1] - d[:, None, 1] * ab[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        tt = (ao[None, :, 0] * ab[None, :, 1] - ao[None, :, 1] * ab[None, :, 0]) / den
+        w = (ao[None, :, 0] * d[:, None, 1] - ao[None, :, 1] * d[:, None, 0]) / den
+    hit = (np.abs(den) > 1e-12) & (tt > 1e-7) & (w >= -1e-9) & (w <= 1 + 1e-9)
+    tt = np.where(hit, tt, np.inf)
+    j = np.argmin(tt, axis=1)
+    tj = tt[np.arange(len(d)), j]
+    inner = tj < r
+    return np.where(inner, tj, r), np.where(inner, j, -1)
 
 
 def _shadow_hulls(o: np.ndarray, fps: list[BaseGeometry], radius: float) -> np.ndarray:
