@@ -151,3 +151,28 @@ def state_costs_kernel(x, y, d, v, desired, ox, oy, scale):
                 near[j * steps + t] = 0.0 if math.isnan(e) else e
         out[2, i] = _pairwise_sum(near, 0, k * steps)
     return out
+
+
+def _poly_example() -> tuple:
+    return np.zeros((6, 1)), np.zeros((1, 3)), np.ones((4, 6))
+
+
+@_jit.jit(example=_poly_example, error_model="numpy")
+def poly_eval_kernel(coef, t, falling):
+    """polynomials._poly_eval: value and first three derivatives (4, N, T) of the
+    polynomials sum_j coef[j, i] t^j at t (N, T), Horner's scheme as the twin (falling[k, j]
+    the factor of coef_j in the k-th derivative)."""
+    n = coef.shape[0]
+    rows, steps = t.shape
+    out = np.zeros((4, rows, steps))
+    for k in range(min(4, n)):
+        for i in range(rows):
+            top = falling[k, n - 1] * coef[n - 1, i]
+            for s in range(steps):
+                acc = 0.0 + top
+                x = t[i, s]
+                for j in range(n - 2, k - 1, -1):
+                    acc = acc * x
+                    acc = acc + falling[k, j] * coef[j, i]
+                out[k, i, s] = acc
+    return out

@@ -7,6 +7,9 @@ import math
 
 import numpy as np
 
+from ..metrics import _jit
+from . import kernels
+
 
 def quintic_coeffs(x0, v0, a0, x1, v1, a1, T) -> tuple[np.ndarray, ...]:
     """Coefficients c0..c5 of x(t) = sum c_k t^k with x, x', x'' = (x0, v0, a0) at 0 and
@@ -36,7 +39,19 @@ def _falling(j: int, k: int) -> float:
 
 def _poly_eval(c: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ...]:
     """Value and first three derivatives of polynomials with coefficients c (each (N,)) at
-    t (N, T)."""
+    t (N, T): compiled (planner.kernels.poly_eval_kernel), or `_poly_eval_numpy`."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 2 or not _jit.enabled():
+        return _poly_eval_numpy(c, t)
+    coef = np.empty((len(c), t.shape[0]))
+    for k, ci in enumerate(c):
+        coef[k] = ci
+    tt = t if t.flags.c_contiguous and t.flags.writeable else np.array(t)
+    return tuple(kernels.poly_eval_kernel(coef, tt, _FALLING[len(c)]))
+
+
+def _poly_eval_numpy(c: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Twin of kernels.poly_eval_kernel: Horner over the coefficients, per derivative."""
     n = len(c)
     cs = [np.asarray(ci, dtype=float)[:, None] for ci in c]
     out = []
@@ -51,6 +66,13 @@ def _poly_eval(c: tuple[np.ndarray, ...], t: np.ndarray) -> tuple[np.ndarray, ..
             acc += _falling(j, k) * cs[j]
         out.append(acc)
     return tuple(out)
+
+
+# _FALLING[n][k, j]: the factor of c_j t^(j-k) in the k-th derivative of a polynomial of
+# n coefficients
+_FALLING = {
+    n: np.array([[_falling(j, k) for j in range(n)] for k in range(4)]) for n in range(1, 7)
+}
 
 
 def _lateral_in_s(

@@ -70,3 +70,16 @@ def test_state_costs_equal_their_twin(seed, n, steps, k):
     kernel = state_costs(tr, cfg, obs)
     twin = state_costs_numpy(tr, cfg, obs)
     assert np.array_equal(kernel, twin, equal_nan=True)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6), rows=st.integers(1, 30))
+def test_polynomials_equal_their_twin(seed, n, rows):
+    from occluscope.core.planner.polynomials import _poly_eval, _poly_eval_numpy
+
+    rng = np.random.default_rng(seed)
+    c = tuple(rng.normal(0, 10, rows) * 10.0 ** rng.integers(-6, 4) for _ in range(n))
+    t = rng.uniform(-1.0, 6.0, (rows, 31))
+    t[:, 0] = 0.0
+    for k, tw in zip(_poly_eval(c, t), _poly_eval_numpy(c, t), strict=True):
+        assert np.array_equal(k, tw)
