@@ -127,6 +127,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="measure every stage against the paper's figures")
     b.add_argument("--quick", action="store_true", help="a short run (well under a minute)")
     b.add_argument("--json", metavar="PATH")
+    b.add_argument("--corpus", metavar="DIR", help="also the median step over DIR's *.xml files")
 
     g = sub.add_parser("generate", help="regenerate the bundled scenario files")
     g.add_argument("--out", metavar="DIR", help="output folder (default: the package's)")
@@ -143,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         allocator.tune()
+        if args.command in ("run", "sweep", "serve"):  # they evaluate metrics soon
+            from occluscope.core.metrics import _jit
+
+            _jit.warm_up_in_background(("commonroad.common.file_reader",))
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.showwarning = _one_line_warning
         return _dispatch(args)
