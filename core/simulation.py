@@ -28,6 +28,7 @@ from .assess import Thresholds, Verdict
 from .conflict import ConflictZones, collision_kind
 from .events import Event
 from .goal import GoalTarget, goal_reached_between
+from .memory import OcclusionMemory, Recall
 from .metrics import MetricTable
 from .observe import Observation, Observer, OcclusionConfig
 from .planner import Decision, Reasons
@@ -50,6 +51,9 @@ class SimConfig:
     keep_overlapping: keep obstacles whose footprint overlaps the ego's at the start
     (by default they are left out: in files made from recorded traffic, the vehicle the
     planning problem was made from often is still an obstacle, at the ego's own pose).
+    memory: the occlusion memory (`core.memory`): blind spots seen empty stay empty until a
+    hidden road user could have reached them (off by default, the paper's memoryless
+    method; needs the occlusion module).
     """
 
     ego: EgoParams = field(default_factory=EgoParams)
@@ -61,8 +65,11 @@ class SimConfig:
     desired_speed: float | None = None
     default_time_limit: float = 30.0
     keep_overlapping: bool = False
+    memory: bool = False
 
     def __post_init__(self) -> None:
+        if self.memory and not self.occlusion:
+            raise ValueError("the occlusion memory needs the occlusion module")
         if self.max_time is not None and not (np.isfinite(self.max_time) and self.max_time > 0):
             raise ValueError(f"max time must be a positive number of seconds, got {self.max_time}")
         if self.desired_speed is not None and not (0 < self.desired_speed <= self.ego.max_speed):
@@ -85,7 +92,8 @@ class Frame:
     fallback_reason: which fallback the planner took and why; zones: the conflict zones
     it kept out of (where it must not come to rest), None if it used none; intention: what the
     ego was about to do (straight on, turning left or right), which decides the blind
-    spots searched.
+    spots searched; recall: what the occlusion memory said at this step (where road users
+    could be, what was seen empty), None without the memory.
     """
 
     step: int
@@ -115,6 +123,7 @@ class Frame:
     fallback_reason: str = ""
     zones: ConflictZones | None = None
     intention: Intention = Intention.STRAIGHT
+    recall: Recall | None = None
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -409,10 +418,19 @@ def perceive(observer: Observer, ego: EgoState, ground_truth: ObstacleSet) -> Pe
     )
 
 
-def observe(observer: Observer, ego: EgoState, seen: Perception, occlusion: bool) -> Observation:
+def observe(
+    observer: Observer,
+    ego: EgoState,
+    seen: Perception,
+    occlusion: bool,
+    memory: OcclusionMemory | None = None,
+) -> Observation:
     """Blind spots and phantoms for the ego pose, with only the detected obstacles as
-    occluders (the ego knows nothing else); no phantoms when the occlusion module is off."""
-    obs = observer.observe(ego, seen.detected, boundary=seen.boundary, shadows=seen.shadows)
+    occluders (the ego knows nothing else); no phantoms when the occlusion module is off.
+    With the occlusion `memory` of the step before, the observation carries the next."""
+    obs = observer.observe(
+        ego, seen.detected, boundary=seen.boundary, shadows=seen.shadows, memory=memory
+    )
     if occlusion:
         return obs
     return replace(obs, predictions=PhantomPredictions.empty(obs.predictions.t))
@@ -470,6 +488,7 @@ def steps(
     ego = EgoState(p.x, p.y, p.heading, p.v, 0.0, p.time)
     t_end = p.time + time_limit(world, cfg)
     ever_detected: set[int] = set()
+    memory = OcclusionMemory() if cfg.memory else None  # what was seen empty, carried on
     kappa = 0.0  # the ego's path curvature, carried from the trajectory it follows
     k = 0
     gt = world.obstacles_at(p.time)
@@ -482,7 +501,8 @@ def steps(
                 ever_detected.add(int(oid))
                 if k > 0:
                     events.append(Event.detected(world.obstacle_by_id[int(oid)].role, int(oid)))
-        obs = observe(observer, ego, seen, cfg.occlusion)
+        obs = observe(observer, ego, seen, cfg.occlusion, memory)
+        memory = obs.memory
         ids = tuple(int(i) for i in seen.detected.ids)
         now = p.time + k * dt
         sit = Situation(
@@ -529,6 +549,7 @@ def steps(
             fallback_reason=dec.fallback_reason,
             zones=dec.zones,
             intention=obs.intention,
+            recall=obs.recall,
         )
         nxt = advance(ego, dec.candidates, dec.chosen, dt)
         gt_next = world.obstacles_at(p.time + (k + 1) * dt)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import enum
 import heapq
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -32,6 +33,9 @@ from .sensor import Visibility
 from .shapes import rect_corners, rectangles, wrap_angle
 from .types import AgentType, Batched, ObstacleSet, _arr
 from .world import RoadMap
+
+if TYPE_CHECKING:
+    from .memory import Recall
 
 
 class Intention(enum.IntEnum):
@@ -414,17 +418,21 @@ def find_spawn_points(
     *,
     speed: float = 0.0,
     intention: Intention | None = None,
+    recall: Recall | None = None,
 ) -> SpawnPoints:
     """All spawn points for one step (kinds in the order static, turn, dynamic), for the
     ego at ego_xy (arc length ego_s on the path, `speed` m/s) seeing `vis` with the
     `detected` obstacles as occluders. `intention` defaults to `ego_intention` over the
-    look-ahead."""
+    look-ahead. With `recall` (the occlusion memory, `core.memory`) phantoms are placed
+    only where a road user of their type could be now: in a blind spot's part that was
+    not seen empty, at the point nearest to where the memoryless search puts them."""
     if intention is None:
         intention = ego_intention(sm.ref, ego_s, cfg.look_ahead(speed), cfg.turn_curvature)
     occluded = vis.occluded
     if occluded.is_empty:
         return SpawnPoints.concat([])
     shapely.prepare(occluded)
+    clear = None if recall is None else recall.pedestrian_clear  # the memory: no pedestrian
     blockers = np.array(detected.footprints, dtype=object)
     union = shapely.union_all(blockers) if len(blockers) else None
     if union is not None:
@@ -433,11 +441,13 @@ def find_spawn_points(
     ped = agents[AgentType.PEDESTRIAN]
     parts = []
     parts += _behind_static(
-        sm.road, sm.ref, ego_xy, ego_s, vis, occluded, detected, ~moving, blockers, cfg, ped
+        sm.road, sm.ref, ego_xy, ego_s, vis, occluded, detected, ~moving, blockers, cfg, ped, clear
     )
-    parts += _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, union, cfg, ped)
+    parts += _behind_turn(
+        sm, ego_xy, ego_s, speed, intention, vis, occluded, union, cfg, ped, clear
+    )
     parts += _behind_moving(
-        sm, ego_xy, ego_s, intention, vis, occluded, detected, moving, union, cfg, agents
+        sm, ego_xy, ego_s, intention, vis, occluded, detected, moving, union, cfg, agents, recall
     )
     return SpawnPoints.concat(parts)
 
@@ -448,7 +458,7 @@ def _clear_of(fp: shapely.Polygon, road: RoadMap, blockers: np.ndarray, centre) 
     return not (len(blockers) and np.any(shapely.intersects(blockers, fp)))
 
 
-def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers, cfg, ped):
+def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers, cfg, ped, clear):
     idx = np.flatnonzero(mask)
     if not idx.size or cfg.max_static == 0:
         return []
@@ -472,6 +482,8 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
         dd = np.linspace(0.0, side * cfg.lateral_reach, 2)
         line = shapely.LineString(ref.to_cartesian(np.full(2, s_far), dd))
         hidden = shapely.intersection(line, occluded)
+        if clear is not None:  # the memory: not where no pedestrian can be now
+            hidden = shapely.difference(hidden, clear)
         if hidden.is_empty:
             continue
         segs = [g for g in shapely.get_parts(hidden) if g.geom_type == "LineString"]
@@ -502,8 +514,9 @@ def _behind_static(road, ref, ego_xy, ego_s, vis, occluded, obs, mask, blockers,
     return out
 
 
-def _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, blockers, cfg, ped):
-    """The pedestrian behind a turn (see SpawnConfig), or nothing."""
+def _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, blockers, cfg, ped, clear):
+    """The pedestrian behind a turn (see SpawnConfig), or nothing; `clear`: where the
+    memory knows no pedestrian can be (None: without memory, where it is visible)."""
     if cfg.max_turn == 0 or intention == Intention.STRAIGHT:
         return []
     ref = sm.ref
@@ -512,7 +525,10 @@ def _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, blockers, c
     if not s.size:
         return []
     x, y, _, _, _ = ref.sample(s)
-    hits = np.flatnonzero(shapely.contains_xy(occluded, x, y))
+    hidden = shapely.contains_xy(occluded, x, y)
+    if clear is not None:
+        hidden &= ~shapely.contains_xy(clear, x, y)
+    hits = np.flatnonzero(hidden)
     if not hits.size or s[hits[0]] < ego_s + cfg.turn_min_ahead:
         return []
     left = intention == Intention.LEFT_TURN
@@ -521,8 +537,9 @@ def _behind_turn(sm, ego_xy, ego_s, speed, intention, vis, occluded, blockers, c
     # Pushed on along the path while it might still be seen, within the look-ahead.
     sk = np.arange(s[hits[0]], reach + 1e-9, cfg.turn_push)
     pts = ref.to_cartesian(sk, np.full(sk.shape, d))
-    seen = shapely.dwithin(vis.visible, shapely.points(pts), cfg.turn_clearance)
-    free = np.flatnonzero(~seen)
+    seen = vis.visible if clear is None else clear
+    shows = shapely.dwithin(seen, shapely.points(pts), cfg.turn_clearance)
+    free = np.flatnonzero(~shows)
     if not free.size:
         return []
     sc = float(sk[free[0]])
@@ -553,7 +570,9 @@ def _shadow_owner(vis: Visibility, x: float, y: float) -> int:
     return -1
 
 
-def _behind_moving(sm, ego_xy, ego_s, intention, vis, occluded, obs, moving, blockers, cfg, agents):
+def _behind_moving(
+    sm, ego_xy, ego_s, intention, vis, occluded, obs, moving, blockers, cfg, agents, recall=None
+):
     """Phantom cars and bicycles behind the nearest moving vehicles (see SpawnConfig)."""
     if cfg.max_dynamic == 0 or intention == Intention.RIGHT_TURN or not len(sm.lanes.heading):
         return []
@@ -573,16 +592,17 @@ def _behind_moving(sm, ego_xy, ego_s, intention, vis, occluded, obs, moving, blo
     for i in idx[np.argsort(dist, kind="stable")]:  # a few vehicles near the ego
         if used >= cfg.max_dynamic:
             break
-        found = _fit_behind(sm, obs, int(i), vis, occluded, blockers, cfg, agents)
+        found = _fit_behind(sm, obs, int(i), vis, occluded, blockers, cfg, agents, recall)
         out += found
         used += bool(found)
     return out
 
 
-def _fit_behind(sm, obs, i, vis, occluded, blockers, cfg, agents) -> list[SpawnPoints]:
+def _fit_behind(sm, obs, i, vis, occluded, blockers, cfg, agents, recall=None) -> list[SpawnPoints]:
     """The phantoms hidden behind occluder i: around the centroid of the road it hides on
     the lanes a phantom may take, the lane position nearest that centroid where each
-    type's box lies in the occluded area (its required area of it) clear of obstacles."""
+    type's box lies in the occluded area (its required area of it) clear of obstacles;
+    with the memory (`recall`), among the positions where one could have its centre now."""
     shadow = vis.shadow_of(int(obs.ids[i]))
     if shadow.is_empty:
         return []
@@ -605,6 +625,8 @@ def _fit_behind(sm, obs, i, vis, occluded, blockers, cfg, agents) -> list[SpawnP
     for agent in cfg.dynamic_types:
         p = agents[agent]
         q = cand[sm.allowed[agent][cand]]
+        if recall is not None:
+            q = q[recall.memory.may_hold(agent, lanes.lanelet[q], lanes.s[q])]
         if area.area < p.area or not q.size:
             continue
         near = np.hypot(lanes.xy[q, 0] - centre.x, lanes.xy[q, 1] - centre.y)
