@@ -85,6 +85,14 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="turn the occlusion module off (baseline planner)",
     )
+    mem = r.add_mutually_exclusive_group()
+    mem.add_argument(
+        "--memory",
+        action="store_true",
+        help="occlusion memory: blind spots seen empty stay empty until a hidden road user "
+        "could have reached them (off by default: the paper's memoryless method)",
+    )
+    mem.add_argument("--no-memory", action="store_true", help="no occlusion memory (default)")
     r.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
     r.add_argument("--keep-overlapping", action="store_true", help=keep_help)
     r.add_argument("--json", metavar="PATH", help="write the run summary as JSON")
@@ -104,6 +112,17 @@ def parser() -> argparse.ArgumentParser:
         action="append",
         metavar="NAME=V1,V2,...",
         help="each value is its own run (repeatable)",
+    )
+    s.add_argument(
+        "--memory",
+        action="store_true",
+        help="run the settings with limits with the occlusion memory (with --no-memory too: "
+        "each both ways)",
+    )
+    s.add_argument(
+        "--no-memory",
+        action="store_true",
+        help="run them without it (the default; with --memory: each both ways)",
     )
     s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
     s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")

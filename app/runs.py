@@ -40,13 +40,17 @@ def sim_config(
     occlusion: bool = True,
     max_time: float | None = None,
     keep_overlapping: bool = False,
+    memory: bool = False,
 ) -> SimConfig:
+    if memory and not occlusion:
+        raise UserError("--memory needs the occlusion module (leave out --no-occlusion)")
     try:
         return SimConfig(
             thresholds=thresholds,
             occlusion=occlusion,
             max_time=max_time,
             keep_overlapping=keep_overlapping,
+            memory=memory,
         )
     except ValueError as e:
         raise UserError(str(e)) from e
@@ -54,9 +58,10 @@ def sim_config(
 
 def format_run(run: Run, name: str) -> str:
     lim = ", ".join(f"{k}={v:g}" for k, v in run.config.thresholds.enabled().items()) or "none"
+    mode = " (occlusion memory on)" if run.config.memory else ""
     lines = [
         f"scenario     {name}",
-        f"limits       {lim}{'' if run.config.occlusion else ' (occlusion module off)'}",
+        f"limits       {lim}{mode if run.config.occlusion else ' (occlusion module off)'}",
         f"outcome      {run.outcome}"
         + (
             f" at step {run.collision_step} with obstacle {run.collision_with}"
@@ -81,7 +86,9 @@ def format_run(run: Run, name: str) -> str:
 
 def cmd_run(args) -> int:
     thresholds = parse_thresholds(args.threshold)
-    cfg = sim_config(thresholds, not args.no_occlusion, args.max_time, args.keep_overlapping)
+    cfg = sim_config(
+        thresholds, not args.no_occlusion, args.max_time, args.keep_overlapping, args.memory
+    )
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
     rec_path = None
     if args.record:
@@ -116,11 +123,12 @@ def simulation_error(name: str, world, e: Exception) -> str:
 
 @dataclass(frozen=True)
 class Setting:
-    """One run of a sweep: a scenario and its limits; the baseline runs with the
-    occlusion module off (the paper's baseline planner)."""
+    """One run of a sweep: a scenario, its limits and whether the occlusion memory is on;
+    the baseline runs with the occlusion module off (the paper's baseline planner)."""
 
     scenario: str
     thresholds: dict[str, float]
+    memory: bool = False
 
     @property
     def occlusion(self) -> bool:
@@ -128,11 +136,13 @@ class Setting:
 
     @property
     def label(self) -> str:
-        return ", ".join(f"{k}={v:g}" for k, v in self.thresholds.items()) or "baseline"
+        lim = ", ".join(f"{k}={v:g}" for k, v in self.thresholds.items()) or "baseline"
+        return lim + (", memory" if self.memory else "")
 
     @property
     def slug(self) -> str:
-        return "_".join(f"{k}{v:g}" for k, v in self.thresholds.items()) or "baseline"
+        lim = "_".join(f"{k}{v:g}" for k, v in self.thresholds.items()) or "baseline"
+        return lim + ("_memory" if self.memory else "")
 
 
 def expand_scenarios(items: list[str], scenario_dir: str | None = None) -> list[str]:
@@ -153,8 +163,11 @@ def expand_scenarios(items: list[str], scenario_dir: str | None = None) -> list[
     return list(dict.fromkeys(out))
 
 
-def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Setting]:
-    """The baseline plus one run per threshold value, for every scenario."""
+def sweep_settings(
+    scenarios: list[str], items: list[str] | None, memory: tuple[bool, ...] = (False,)
+) -> list[Setting]:
+    """The baseline plus one run per threshold value and memory mode, for every
+    scenario."""
     per_metric: list[tuple[str, float]] = []
     for item in items or []:
         if "=" not in item:
@@ -163,10 +176,12 @@ def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Settin
         for v in values.split(","):
             t = parse_thresholds([f"{name.strip()}={v.strip()}"])
             per_metric.extend(t.enabled().items())
+    if any(memory) and not per_metric:
+        raise UserError("sweep --memory: the memory applies to runs with limits; give -t")
     out = []
     for sc in scenarios:
         out.append(Setting(sc, {}))
-        out.extend(Setting(sc, {n: v}) for n, v in per_metric)
+        out.extend(Setting(sc, {n: v}, m) for n, v in per_metric for m in memory)
     return out
 
 
@@ -207,6 +222,7 @@ def _simulate_row(setting, scenario_dir, max_time, rec_dir, record_all, keep_ove
         occlusion=setting.occlusion,
         max_time=max_time,
         keep_overlapping=keep_overlapping,
+        memory=setting.memory,
     )
     try:
         run = simulate(world, cfg)
@@ -332,7 +348,8 @@ def format_summary(summary: dict) -> str:
 def cmd_sweep(args) -> int:
     scenario_folder(args.scenario_dir)
     names = expand_scenarios(args.scenario, args.scenario_dir)
-    settings = sweep_settings(names, args.threshold)
+    modes = tuple(m for m, asked in ((False, args.no_memory), (True, args.memory)) if asked)
+    settings = sweep_settings(names, args.threshold, modes or (False,))
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
     if args.recordings:
         rd = Path(args.recordings)

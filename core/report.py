@@ -90,6 +90,8 @@ def per_step(run: Run) -> list[dict[str, Any]]:
                 "events": [e.text for e in f.events],
             }
         )
+        if f.recall is not None:  # the occlusion memory's gain: occluded, yet known empty
+            out[-1]["seen_empty_area"] = _num(f.recall.seen_empty(vis.occluded, vis.visible).area)
     return out
 
 
@@ -101,6 +103,7 @@ def summary(run: Run, scenario: str | None = None, *, steps: bool = True) -> dic
         "thresholds": run.config.thresholds.enabled(),
         "metrics": metric_declarations(),
         "occlusion": bool(run.config.occlusion),
+        "memory": bool(run.config.memory),
         "dt": run.world.dt,
         "cycle": run.cycle,
         "steps": len(run.frames),
@@ -128,6 +131,7 @@ def brief(run: Run) -> dict[str, Any]:
         "scenario": run.world.scenario_id,
         "thresholds": run.config.thresholds.enabled(),
         "occlusion": bool(run.config.occlusion),
+        "memory": bool(run.config.memory),
         "outcome": run.outcome,
         "collision": run.collision,
         "collision_kind": run.collision_kind,
