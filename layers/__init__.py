@@ -14,6 +14,7 @@ from typing import Any
 from .drawables import Drawable, Labels
 from .ego import ego_drawables
 from .labels import layout
+from .memory import memory_drawables
 from .obstacles import obstacle_drawables
 from .phantoms import phantom_drawables
 from .road import road_drawables
@@ -24,6 +25,7 @@ from .visibility import visibility_drawables
 LAYERS: tuple[str, ...] = (
     "road",
     "visibility",
+    "memory",
     "spawn_points",
     "phantoms",
     "trajectories",
@@ -53,6 +55,7 @@ def frame_drawables(frame: Any, config: Any = None) -> dict[str, list[Drawable]]
     fov = getattr(sensor, "fov", 360.0)
     layers = {
         "visibility": visibility_drawables(frame.visibility, radius, fov),
+        "memory": memory_drawables(frame),
         "spawn_points": spawn_drawables(frame.spawn),
         "phantoms": phantom_drawables(frame.predictions),
         "trajectories": trajectory_drawables(

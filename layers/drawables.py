@@ -40,6 +40,8 @@ CHOSEN = hex_color("000000")
 GOAL = hex_color("A2AD00")
 PICKED = hex_color("FFD400")  # the candidate picked in the inspector
 COLLISION = hex_color("FF00FF")  # magenta: the collision disc, used for nothing else
+SEEN_EMPTY = hex_color("B8A9E0")  # lavender: occluded now, but the memory knows it is empty
+COULD_HOLD = hex_color("7A1F5C")  # plum outline: occluded, and a hidden road user could be there
 
 
 @dataclass(frozen=True)

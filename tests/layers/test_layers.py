@@ -36,6 +36,7 @@ def test_layer_names_and_order():
     assert LAYERS == (
         "road",
         "visibility",
+        "memory",
         "spawn_points",
         "phantoms",
         "trajectories",
