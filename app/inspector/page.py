@@ -62,6 +62,7 @@ class Page:
         self.scenario = scenario
         self.limits: dict[str, float] = dict(limits)
         self.occlusion = True
+        self.memory = False  # the occlusion memory (off: the paper's memoryless method)
         self.step = 0
         self.layers_visible: dict[str, bool] = {n: True for n in layers}
         self.show_hidden = True
@@ -95,7 +96,8 @@ class Page:
 
     def wanted_key(self) -> RunKey:
         with self.lock:
-            return run_key(self.scenario, self.limits if self.occlusion else {}, self.occlusion)
+            lim = self.limits if self.occlusion else {}
+            return run_key(self.scenario, lim, self.occlusion, self.memory)
 
     def baseline_key(self) -> RunKey:
         return baseline_key(self.scenario)
@@ -119,12 +121,16 @@ class Page:
             self.runs.retry_scenario(name)
             self._publish()
 
-    def choose_limits(self, limits: dict[str, float], occlusion: bool) -> None:
+    def choose_limits(
+        self, limits: dict[str, float], occlusion: bool, memory: bool | None = None
+    ) -> None:
         with self.lock:
-            if (limits, occlusion) != (self.limits, self.occlusion):
+            memory = self.memory if memory is None else bool(memory)
+            if (limits, occlusion, memory) != (self.limits, self.occlusion, self.memory):
                 self.error = None
             self.limits = dict(limits)
             self.occlusion = bool(occlusion)
+            self.memory = memory
             self._publish()
 
     def n_frames(self) -> int:
@@ -170,6 +176,7 @@ class Page:
                 limits=tuple(sorted(self.limits.items())),
                 occlusion=self.occlusion,
                 step=self.step,
+                memory=self.memory,
                 pick_mode=self.pick_mode,
                 pick=self.pick,
                 follow=self.follow,

@@ -129,6 +129,13 @@ class Panel:
         with tabs.add_tab("Limits"):
             self.h_occlusion = gui.add_checkbox("Occlusion module", True)
             self.h_occlusion.on_update(lambda _: self._on_thresholds())
+            self.h_memory = gui.add_checkbox(
+                "Occlusion memory",
+                page.memory,
+                hint="blind spots seen empty stay empty until a hidden road user could have "
+                "reached them (off: the paper's memoryless method)",
+            )
+            self.h_memory.on_update(lambda _: self._on_thresholds())
             self.h_reset = gui.add_button("Reset to the paper's defaults")
             self.h_reset.on_click(lambda _: self.reset_limits())
             self.h_enable: dict[str, Any] = {}
@@ -385,7 +392,7 @@ class Panel:
                     self.committed[typed] = ok
             limits = {n: self.committed[n] for n in METRIC_UI if self.h_enable[n].value}
             occlusion = bool(self.h_occlusion.value)
-            page.choose_limits(limits, occlusion)
+            page.choose_limits(limits, occlusion, bool(self.h_memory.value))
             page.notice = "; ".join(why) or None
         for name, v in fixed.items():  # show the value actually used
             self.set_quietly(self.h_value[name], f"{v:g}")
@@ -397,13 +404,20 @@ class Panel:
         page.refresh()
 
     def _enable_limits(self, occlusion: bool) -> None:
-        """Limit controls are greyed out while the occlusion module is off."""
+        """Limit controls and the memory are greyed out while the occlusion module is off."""
+        handles = [self.h_memory]
         for name in METRIC_UI:
-            for h in (self.h_enable[name], self.h_value[name], self.h_scale[name]):
-                if h.disabled == occlusion:
-                    h.disabled = not occlusion
+            handles += [self.h_enable[name], self.h_value[name], self.h_scale[name]]
+        for h in handles:
+            if h.disabled == occlusion:
+                h.disabled = not occlusion
 
-    def set_limits(self, limits: dict[str, float], occlusion: bool | None = None) -> None:
+    def set_limits(
+        self,
+        limits: dict[str, float],
+        occlusion: bool | None = None,
+        memory: bool | None = None,
+    ) -> None:
         """Programmatic threshold change (as if typed into the page)."""
         for name in METRIC_UI:
             if name in limits:
@@ -411,10 +425,12 @@ class Panel:
             self.h_enable[name].value = name in limits
         if occlusion is not None:
             self.h_occlusion.value = bool(occlusion)
+        if memory is not None:
+            self.h_memory.value = bool(memory)
         self._on_thresholds()
 
     def reset_limits(self) -> None:
-        """The paper's starting point: risk <= 0.01, the occlusion module on."""
+        """The paper's starting point: risk <= 0.01, the occlusion module on, no memory."""
         from .serving import INITIAL_LIMITS
 
         for name, (_, _, _, init, _) in METRIC_UI.items():
@@ -424,6 +440,7 @@ class Panel:
             self.set_quietly(self.h_scale[name], to_scale(name, v))
             self.set_quietly(self.h_enable[name], name in INITIAL_LIMITS)
         self.set_quietly(self.h_occlusion, True)
+        self.set_quietly(self.h_memory, False)
         self._on_thresholds()
 
     def _on_layer(self, name: str) -> None:

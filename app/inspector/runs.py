@@ -24,15 +24,19 @@ from occluscope.core.assess import MAXIMA
 
 from ..common import UserError
 
-RunKey = tuple[str, tuple[tuple[str, float], ...], bool]
+RunKey = tuple[str, tuple[tuple[str, float], ...], bool, bool]
 Listener = Callable[["RunKey | None", int], None]
 MAX_WORLDS = 4
 MAX_FAILED = 16
 
 
-def run_key(scenario: str, limits: dict[str, float], occlusion: bool) -> RunKey:
-    """The cache key of a run: scenario, the enabled limits (sorted), occlusion on/off."""
-    return (scenario, tuple(sorted((k, float(v)) for k, v in limits.items())), bool(occlusion))
+def run_key(
+    scenario: str, limits: dict[str, float], occlusion: bool, memory: bool = False
+) -> RunKey:
+    """The cache key of a run: scenario, the enabled limits (sorted), occlusion on/off, the
+    occlusion memory on/off (only with the occlusion module)."""
+    lim = tuple(sorted((k, float(v)) for k, v in limits.items()))
+    return (scenario, lim, bool(occlusion), bool(memory and occlusion))
 
 
 def baseline_key(scenario: str) -> RunKey:
@@ -41,15 +45,17 @@ def baseline_key(scenario: str) -> RunKey:
 
 
 def key_label(key: RunKey) -> str:
-    _, lim, occ = key
+    _, lim, occ, mem = key
     if not occ:
         return "occlusion module off"
-    return ", ".join(f"{k} {'≤' if k in MAXIMA else '≥'} {v:g}" for k, v in lim) or "no limits"
+    text = ", ".join(f"{k} {'≤' if k in MAXIMA else '≥'} {v:g}" for k, v in lim) or "no limits"
+    return text + (" · memory" if mem else "")
 
 
 def key_slug(key: RunKey) -> str:
     """The run's setting as a file-name part."""
-    return "_".join(f"{k}{v:g}" for k, v in key[1]) or ("baseline" if not key[2] else "nolimits")
+    lim = "_".join(f"{k}{v:g}" for k, v in key[1]) or ("baseline" if not key[2] else "nolimits")
+    return lim + ("_memory" if key[3] else "")
 
 
 def failure_text(e: BaseException) -> str:
@@ -273,9 +279,12 @@ class Runs:
         from occluscope.core.assess import Thresholds
         from occluscope.core.simulation import SimConfig
 
-        _, lim, occ = key
+        _, lim, occ, mem = key
         return SimConfig(
-            thresholds=Thresholds.from_mapping(dict(lim)), occlusion=occ, max_time=self.max_time
+            thresholds=Thresholds.from_mapping(dict(lim)),
+            occlusion=occ,
+            max_time=self.max_time,
+            memory=mem,
         )
 
     # ------------------------------------------------------------------ worker

@@ -25,6 +25,7 @@ class Setting:
     limits: tuple[tuple[str, float], ...]
     occlusion: bool
     step: int
+    memory: bool = False
     pick_mode: str = "rank"
     pick: int = 0
     follow: bool = False
@@ -42,7 +43,8 @@ class Setting:
 
     @property
     def want(self) -> RunKey:
-        return run_key(self.scenario, self.limit_map if self.occlusion else {}, self.occlusion)
+        lim = self.limit_map if self.occlusion else {}
+        return run_key(self.scenario, lim, self.occlusion, self.memory)
 
 
 @dataclass(frozen=True)

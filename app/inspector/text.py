@@ -30,6 +30,8 @@ def legend_items() -> list[tuple[tuple[float, float, float], str]]:
         (d.VISIBLE, "visible area"),
         (d.OCCLUDED_OBSTACLE, "occluded by obstacles"),
         (d.OCCLUDED_BOUNDARY, "occluded by road boundaries"),
+        (d.SEEN_EMPTY, "occluded, but seen empty (occlusion memory): no road user there yet"),
+        (d.COULD_HOLD, "occluded, could hold a hidden road user (occlusion memory)"),
         (d.EGO, "ego and its reference path"),
         (d.COLLISION, "collision (disc where the ego hits a road user)"),
         (d.OBSTACLE, "detected obstacle"),
@@ -217,6 +219,7 @@ def facts(v: View) -> tuple[str, str]:
         f"| hidden (ground truth) | {hid} |",
         f"| spawn points / phantoms | {frame.spawn.n} / {phantoms} |",
         f"| blind spots | {blind_spots(frame.spawn)} |",
+        *_memory_rows(frame),
         f"| chosen | #{frame.chosen}, cost {fmt(frame.cost[frame.chosen])} |",
     ]
     cm = frame.chosen_metrics()
@@ -231,6 +234,19 @@ def facts(v: View) -> tuple[str, str]:
     if frame.events:
         rows.append("| events | " + "; ".join(e.text for e in frame.events) + " |")
     return valid_line, "\n".join(rows)
+
+
+def _memory_rows(frame) -> list[str]:
+    """The occlusion memory's row of the Step tab (none without the memory)."""
+    if getattr(frame, "recall", None) is None:
+        return []
+    vis = frame.visibility
+    occluded = vis.occluded
+    empty = frame.recall.seen_empty(occluded, vis.visible).area
+    return [
+        f"| occlusion memory | {empty:.0f} of {occluded.area:.0f} m² occluded seen empty "
+        "(no road user there yet) |"
+    ]
 
 
 def inspect_text(v: View) -> str:
@@ -303,7 +319,8 @@ def summary(v: View) -> str:
         if run is None:
             continue
         ttg = run.time_to_goal
-        lim = key_label(run_key(v.scenario, run.config.thresholds.enabled(), run.config.occlusion))
+        cfg = run.config
+        lim = key_label(run_key(v.scenario, cfg.thresholds.enabled(), cfg.occlusion, cfg.memory))
         out = run.outcome.replace("_", " ")
         if run.collision:
             out += f" (step {run.collision_step}, obstacle {run.collision_with})"

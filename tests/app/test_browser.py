@@ -129,7 +129,7 @@ def test_typed_limits_are_read_as_typed_and_apply_once(insp):
         assert pg.wait_idle(120)
         applied: list[dict] = []  # every setting the page asked the run cache for
         choose = pg.choose_limits
-        pg.choose_limits = lambda limits, occ: (applied.append(dict(limits)), choose(limits, occ))
+        pg.choose_limits = lambda lim, *more: (applied.append(dict(lim)), choose(lim, *more))
         check(tab, "Limit risk")
         assert until(lambda: "risk" in pg.limits)
         type_into(tab, "risk max", "", confirm="")
