@@ -50,6 +50,7 @@ from .types import AgentType, ObstacleSet
 from .world import RoadMap
 
 LANE_TYPES = (AgentType.BICYCLE, AgentType.CAR)
+_POSE = ("ids", "x", "y", "heading", "length", "width")
 MEMORY_TYPES = (AgentType.PEDESTRIAN, *LANE_TYPES)
 _EPS = 1e-9  # m: stretches closer than this touch
 
@@ -72,6 +73,15 @@ class Stretches:
     @property
     def n(self) -> int:
         return self.lanelet.shape[0]
+
+    @classmethod
+    def _of(cls, lanelet: np.ndarray, start: np.ndarray, end: np.ndarray) -> Stretches:
+        """From arrays already of the right types (no copies or checks: the hot path)."""
+        out = object.__new__(cls)
+        for name, a in (("lanelet", lanelet), ("start", start), ("end", end)):
+            a.setflags(write=False)
+            object.__setattr__(out, name, a)
+        return out
 
     def on(self, lanelet: int) -> np.ndarray:
         """(k, 2) [start, end] rows of one lanelet."""
@@ -101,17 +111,27 @@ class Stretches:
 class OcclusionMemory:
     """What the ego has seen empty, as of `time` (s; None: nothing seen yet).
 
-    pedestrian: the road area that holds no part of a hidden pedestrian (a subset of what
-    was ever visible); static: the footprints of the static obstacles detected at `time`
-    (no source: nobody hides inside them); lanes: per lane type (bicycle, car) the
-    Stretches where no hidden road user of the type travelling along that lanelet has its
-    centre.
+    free: the area that holds no part of a hidden pedestrian: seen empty, or covered by a
+    detected static obstacle (nobody hides inside a parked car, so it is no source either);
+    static: the footprints of the static obstacles detected at `time`, static_key: which
+    ones, as (id, x, y, heading, length, width) rows (static obstacles never move: the same
+    rows, the same footprints); lanes: per lane type (bicycle, car) the Stretches where no
+    hidden road user of the type travelling along that lanelet has its centre.
     """
 
     time: float | None = None
-    pedestrian: BaseGeometry = EMPTY
+    free: BaseGeometry = EMPTY
     static: BaseGeometry = EMPTY
     lanes: Mapping[AgentType, Stretches] = field(default_factory=dict)
+    static_key: tuple = ()
+
+    @property
+    def pedestrian(self) -> BaseGeometry:
+        """The area seen empty of pedestrians (`free` without the static obstacles): a
+        subset of what was ever visible."""
+        if self.static.is_empty:
+            return self.free
+        return overlay_polygons(shapely.difference(self.free, self.static))
 
     def stretches(self, agent: AgentType) -> Stretches:
         """The seen-empty stretches of a lane type (none if it has none)."""
@@ -276,10 +296,11 @@ def _overlaps(ids: np.ndarray, polys: np.ndarray) -> dict[int, tuple[int, ...]]:
 class Recall:
     """What the memory says at one step.
 
-    pedestrian_clear: where no part of a hidden pedestrian can be (the memory's pedestrian
-    area, the visible area included); memory: the state after this step, which says where
-    bicycles and cars could be (`OcclusionMemory.may_hold`); seen: the stretches seen empty
-    at this step; map: the memory's map look-ups (for `seen_empty`).
+    pedestrian_clear: where no part of a hidden pedestrian can be (the memory's `free`
+    area: the visible area, what was seen empty and the detected static obstacles);
+    memory: the state after this step, which says where bicycles and cars could be
+    (`OcclusionMemory.may_hold`); seen: the stretches seen empty at this step; map: the
+    memory's map look-ups (for `seen_empty`).
     """
 
     pedestrian_clear: BaseGeometry
@@ -372,7 +393,7 @@ def union(a: Stretches, b: Stretches) -> Stretches:
     new[1:] = (ln[1:] != ln[:-1]) | (st[1:] > top[:-1] + _EPS)
     first = np.flatnonzero(new)
     last = np.append(first[1:] - 1, len(ln) - 1)
-    return Stretches(ln[first], st[first], top[last])
+    return Stretches._of(ln[first], st[first], top[last])
 
 
 # ----------------------------------------------------------------------------- update
@@ -394,13 +415,20 @@ def remember(
         raise ValueError(f"memory of t = {memory.time:g} s is newer than the step at {time:g} s")
     dt = 0.0 if memory.time is None else max(time - memory.time, 0.0)
     fps = np.array(detected.footprints, dtype=object)
-    static = shapely.union_all(fps[detected.static]) if detected.static.any() else EMPTY
+    still = detected.static
+    key = tuple(map(tuple, np.column_stack([getattr(detected, a)[still] for a in _POSE]).tolist()))
+    static = memory.static  # the same static obstacles: the same area, not rebuilt
+    if key != memory.static_key:
+        static = shapely.union_all(fps[still]) if still.any() else EMPTY
     # A partly visible road user may go undetected (min_visible_fraction > 0): then only
     # what lies deeper inside the visible area than it reaches counts as seen.
     partial = sensor.min_visible_fraction > 0
     seen_ped = _shrink(vis.visible, mm.reach[AgentType.PEDESTRIAN] if partial else 0.0)
-    kept = _erode(memory.pedestrian, memory.static, mm.speed[AgentType.PEDESTRIAN] * dt)
-    pedestrian = seen_ped if kept.is_empty else overlay_polygons(shapely.union(kept, seen_ped))
+    kept = _shrink(memory.free, mm.speed[AgentType.PEDESTRIAN] * dt)
+    free = seen_ped if kept.is_empty else shapely.union(kept, seen_ped)
+    if not static.is_empty:  # (one at a time: cheaper than all three at once)
+        free = shapely.union(free, static)
+    free = overlay_polygons(free)
     moving = fps[~detected.static] if detected.n else fps
     grow = max(mm.reach[a] for a in LANE_TYPES) if partial else 0.0
     seen, pos = _seen_stretches(mm, vis, moving, sensor, grow)
@@ -408,10 +436,10 @@ def remember(
     for agent in LANE_TYPES:
         prev = memory.lanes.get(agent, Stretches())
         mine = mm.lane_mask[agent][pos]
-        now = Stretches(seen.lanelet[mine], seen.start[mine], seen.end[mine])
+        now = Stretches._of(seen.lanelet[mine], seen.start[mine], seen.end[mine])
         lanes[agent] = union(_erode_lanes(mm, agent, prev, mm.speed[agent] * dt), now)
-    new = OcclusionMemory(time, pedestrian, static, lanes)
-    return new, Recall(pedestrian, new, seen, mm)
+    new = OcclusionMemory(time, free, static, lanes, key)
+    return new, Recall(free, new, seen, mm)
 
 
 def _shrink(area: BaseGeometry, d: float) -> BaseGeometry:
@@ -419,17 +447,6 @@ def _shrink(area: BaseGeometry, d: float) -> BaseGeometry:
     if area.is_empty or d <= 0:
         return area
     return overlay_polygons(shapely.buffer(area, -d, join_style="mitre"))
-
-
-def _erode(area: BaseGeometry, neutral: BaseGeometry, r: float) -> BaseGeometry:
-    """What remains of a pedestrian-free area after pedestrians walked r m into it from
-    everywhere outside it, except from `neutral` (detected static obstacles)."""
-    if area.is_empty or r <= 0:
-        return area
-    if neutral.is_empty:
-        return _shrink(area, r)
-    out = _shrink(shapely.union(area, neutral), r)
-    return overlay_polygons(shapely.difference(out, neutral))
 
 
 def _erode_lanes(mm: MemoryMap, agent: AgentType, prev: Stretches, r: float) -> Stretches:
@@ -441,10 +458,11 @@ def _erode_lanes(mm: MemoryMap, agent: AgentType, prev: Stretches, r: float) -> 
     start = prev.start + r
     at0 = np.flatnonzero(prev.start <= _EPS)
     if len(at0):
-        # the last stretch of every lanelet: (start, end), to follow the ways in
-        last = {}
-        for k in range(prev.n):
-            last[int(prev.lanelet[k])] = (float(prev.start[k]), float(prev.end[k]))
+        # the last stretch of every lanelet (rows are sorted): (start, end), for the ways in
+        ln = prev.lanelet
+        tail = np.flatnonzero(np.append(ln[1:] != ln[:-1], True))
+        ends = zip(prev.start[tail].tolist(), prev.end[tail].tolist(), strict=True)
+        last = dict(zip(ln[tail].tolist(), ends, strict=True))
         preds = mm.preds[agent]
         length = mm.length_of
 
@@ -464,10 +482,10 @@ def _erode_lanes(mm: MemoryMap, agent: AgentType, prev: Stretches, r: float) -> 
                 best = min(best, run)
             return best
 
-        for k in at0.tolist():
-            start[k] = max(0.0, r - free_before(int(prev.lanelet[k]), r))
+        for k, lid in zip(at0.tolist(), ln[at0].tolist(), strict=True):
+            start[k] = max(0.0, r - free_before(lid, r))
     keep = start < prev.end - _EPS
-    return Stretches(prev.lanelet[keep], start[keep], prev.end[keep])
+    return Stretches._of(prev.lanelet[keep], start[keep], prev.end[keep])
 
 
 def _seen_stretches(
@@ -502,7 +520,7 @@ def _seen_stretches(
     first = np.flatnonzero(first)
     last = np.append(first[1:] - 1, len(k) - 1)
     pos = lane[first]
-    return Stretches(mm.ids[pos], mm.cell_s[k[first], 0], mm.cell_s[k[last], 1]), pos
+    return Stretches._of(mm.ids[pos], mm.cell_s[k[first], 0], mm.cell_s[k[last], 1]), pos
 
 
 def _outside_sector(origin: np.ndarray, heading: float, sensor: SensorConfig) -> BaseGeometry:

@@ -130,7 +130,7 @@ def _check_physics(scene, steps, dts, seed: int) -> None:
         # (0.1 mm inside: the set operations leave slivers of rounding width along edges)
         kept = shapely.buffer(shapely.difference(after.pedestrian, vis.visible), -1e-4)
         # (closed by 1 um: where the visible area meets an obstacle, rounding leaves cracks)
-        known = shapely.buffer(shapely.union(before.pedestrian, before.static), 1e-6)
+        known = shapely.buffer(before.free, 1e-6)
         pts = _points_in(kept, 60, rng)
         if len(pts):
             p = shapely.points(pts)
