@@ -53,6 +53,7 @@ LANE_TYPES = (AgentType.BICYCLE, AgentType.CAR)
 _POSE = ("ids", "x", "y", "heading", "length", "width")
 MEMORY_TYPES = (AgentType.PEDESTRIAN, *LANE_TYPES)
 _EPS = 1e-9  # m: stretches closer than this touch
+KEEP_BEHIND = 10.0  # m: the pedestrian area is kept no farther behind the ego than this
 
 
 @dataclass(frozen=True)
@@ -375,25 +376,30 @@ def subtract(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def union(a: Stretches, b: Stretches) -> Stretches:
-    """The stretches covered by a or b (overlapping and touching ones joined)."""
-    ln = np.concatenate([a.lanelet, b.lanelet])
-    st = np.concatenate([a.start, b.start])
-    en = np.concatenate([a.end, b.end])
-    keep = en > st + _EPS
-    ln, st, en = ln[keep], st[keep], en[keep]
-    if not len(ln):
+    """The stretches covered by a or b (overlapping and touching ones joined). Plain
+    Python: a step holds a few dozen stretches, too few for numpy to pay off."""
+    rows = sorted(
+        [*zip(a.lanelet.tolist(), a.start.tolist(), a.end.tolist(), strict=True)]
+        + [*zip(b.lanelet.tolist(), b.start.tolist(), b.end.tolist(), strict=True)]
+    )
+    out: list[list] = []
+    for lid, s0, s1 in rows:
+        if s1 <= s0 + _EPS:
+            continue
+        if out and out[-1][0] == lid and s0 <= out[-1][2] + _EPS:
+            if s1 > out[-1][2]:
+                out[-1][2] = s1
+        else:
+            out.append([lid, s0, s1])
+    return _rows(out)
+
+
+def _rows(rows: list) -> Stretches:
+    """Stretches from [lanelet, start, end] rows (sorted and disjoint)."""
+    if not rows:
         return Stretches()
-    order = np.lexsort((st, ln))
-    ln, st, en = ln[order], st[order], en[order]
-    # running maximum of the end within each lanelet: offset each lanelet past the last
-    rank = np.concatenate([[0], np.cumsum(ln[1:] != ln[:-1])])
-    off = rank * (float(en.max()) + 1.0)
-    top = np.maximum.accumulate(en + off) - off
-    new = np.ones(len(ln), bool)
-    new[1:] = (ln[1:] != ln[:-1]) | (st[1:] > top[:-1] + _EPS)
-    first = np.flatnonzero(new)
-    last = np.append(first[1:] - 1, len(ln) - 1)
-    return Stretches._of(ln[first], st[first], top[last])
+    ln, st, en = zip(*rows, strict=True)
+    return Stretches._of(np.array(ln, np.int64), np.array(st), np.array(en))
 
 
 # ----------------------------------------------------------------------------- update
@@ -424,7 +430,7 @@ def remember(
     # what lies deeper inside the visible area than it reaches counts as seen.
     partial = sensor.min_visible_fraction > 0
     seen_ped = _shrink(vis.visible, mm.reach[AgentType.PEDESTRIAN] if partial else 0.0)
-    kept = _shrink(memory.free, mm.speed[AgentType.PEDESTRIAN] * dt)
+    kept = _shrink(_ahead(memory.free, vis, sensor), mm.speed[AgentType.PEDESTRIAN] * dt)
     free = seen_ped if kept.is_empty else shapely.union(kept, seen_ped)
     if not static.is_empty:  # (one at a time: cheaper than all three at once)
         free = shapely.union(free, static)
@@ -442,6 +448,24 @@ def remember(
     return new, Recall(free, new, seen, mm)
 
 
+def _ahead(area: BaseGeometry, vis: Visibility, sensor: SensorConfig) -> BaseGeometry:
+    """The area within the box around what lies in the sensor's range and at most
+    KEEP_BEHIND m behind the ego (along its heading): only there can a phantom still be
+    placed, and leaving the rest out only forgets (and keeps the area small: what the ego
+    drives away from piles up edges every step)."""
+    if area.is_empty:
+        return area
+    o, h, r = vis.origin, vis.heading, sensor.radius
+    u = np.array([np.cos(h), np.sin(h)])
+    pts = [o + r * np.array(e) for e in ((1, 0), (-1, 0), (0, 1), (0, -1))]
+    pts = [p for p in pts if (p - o) @ u >= -KEEP_BEHIND]
+    half = np.sqrt(max(r * r - KEEP_BEHIND**2, 0.0))
+    n = np.array([-u[1], u[0]])
+    pts += [o - KEEP_BEHIND * u + half * n, o - KEEP_BEHIND * u - half * n]
+    lo, hi = np.min(pts, axis=0), np.max(pts, axis=0)
+    return shapely.clip_by_rect(area, lo[0], lo[1], hi[0], hi[1])
+
+
 def _shrink(area: BaseGeometry, d: float) -> BaseGeometry:
     """The area shrunk by d m, never by less (mitre joins lie outside the true offset)."""
     if area.is_empty or d <= 0:
@@ -455,37 +479,33 @@ def _erode_lanes(mm: MemoryMap, agent: AgentType, prev: Stretches, r: float) -> 
     less at a lanelet's start where every lanelet leading in ends in an empty stretch."""
     if not prev.n or r <= 0:
         return prev
-    start = prev.start + r
-    at0 = np.flatnonzero(prev.start <= _EPS)
-    if len(at0):
-        # the last stretch of every lanelet (rows are sorted): (start, end), for the ways in
-        ln = prev.lanelet
-        tail = np.flatnonzero(np.append(ln[1:] != ln[:-1], True))
-        ends = zip(prev.start[tail].tolist(), prev.end[tail].tolist(), strict=True)
-        last = dict(zip(ln[tail].tolist(), ends, strict=True))
-        preds = mm.preds[agent]
-        length = mm.length_of
+    rows = [*zip(prev.lanelet.tolist(), prev.start.tolist(), prev.end.tolist(), strict=True)]
+    last = {lid: (s0, s1) for lid, s0, s1 in rows}  # rows are sorted: each lanelet's last
+    preds = mm.preds[agent]
+    length = mm.length_of
 
-        def free_before(lid: int, need: float) -> float:
-            """m known empty upstream of the lanelet's start on every way in (<= need)."""
-            ways = preds.get(lid, ())
-            if not ways:
-                return 0.0  # a map entry: anyone may come in
-            best = need
-            for p in ways:
-                tail = last.get(p)
-                if tail is None or tail[1] < length[p] - _EPS:
-                    return 0.0
-                run = length[p] - tail[0]
-                if tail[0] <= _EPS and run < best:
-                    run += free_before(p, best - run)
-                best = min(best, run)
-            return best
+    def free_before(lid: int, need: float) -> float:
+        """m known empty upstream of the lanelet's start on every way in (<= need)."""
+        ways = preds.get(lid, ())
+        if not ways:
+            return 0.0  # a map entry: anyone may come in
+        best = need
+        for p in ways:
+            tail = last.get(p)
+            if tail is None or tail[1] < length[p] - _EPS:
+                return 0.0
+            run = length[p] - tail[0]
+            if tail[0] <= _EPS and run < best:
+                run += free_before(p, best - run)
+            best = min(best, run)
+        return best
 
-        for k, lid in zip(at0.tolist(), ln[at0].tolist(), strict=True):
-            start[k] = max(0.0, r - free_before(lid, r))
-    keep = start < prev.end - _EPS
-    return Stretches._of(prev.lanelet[keep], start[keep], prev.end[keep])
+    out = []
+    for lid, s0, s1 in rows:
+        start = max(0.0, r - free_before(lid, r)) if s0 <= _EPS else s0 + r
+        if start < s1 - _EPS:
+            out.append((lid, start, s1))
+    return _rows(out)
 
 
 def _seen_stretches(
