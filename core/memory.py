@@ -424,13 +424,17 @@ def remember(
     still = detected.static
     key = tuple(map(tuple, np.column_stack([getattr(detected, a)[still] for a in _POSE]).tolist()))
     static = memory.static  # the same static obstacles: the same area, not rebuilt
+    kept = _shrink(_ahead(memory.free, vis, sensor), mm.speed[AgentType.PEDESTRIAN] * dt)
     if key != memory.static_key:
         static = shapely.union_all(fps[still]) if still.any() else EMPTY
+        if not memory.static.is_empty and not kept.is_empty:
+            # what is no longer seen to be a static obstacle is no longer known free
+            gone = shapely.difference(memory.static, static)
+            kept = overlay_polygons(shapely.difference(kept, gone))
     # A partly visible road user may go undetected (min_visible_fraction > 0): then only
     # what lies deeper inside the visible area than it reaches counts as seen.
     partial = sensor.min_visible_fraction > 0
     seen_ped = _shrink(vis.visible, mm.reach[AgentType.PEDESTRIAN] if partial else 0.0)
-    kept = _shrink(_ahead(memory.free, vis, sensor), mm.speed[AgentType.PEDESTRIAN] * dt)
     free = seen_ped if kept.is_empty else shapely.union(kept, seen_ped)
     if not static.is_empty:  # (one at a time: cheaper than all three at once)
         free = shapely.union(free, static)

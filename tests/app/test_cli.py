@@ -144,6 +144,42 @@ def test_sweep_prints_the_table_and_writes_runs(tmp_path: Path) -> None:
         } <= set(x)
 
 
+def test_run_with_the_memory_says_so_and_reports_what_it_saw_empty(tmp_path: Path) -> None:
+    out = tmp_path / "run.json"
+    r = cli(
+        "run", "left-turn-truck-clear", "-t", "risk=0.01", "--memory", "--max-time", "4",
+        "--json", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "occlusion memory on" in r.stdout
+    doc = json.loads(out.read_text())
+    assert doc["memory"] is True
+    assert "memory" in doc["timing_ms"]  # the stage's own timing, as every stage's
+    areas = [s["seen_empty_area"] for s in doc["per_step"]]
+    assert all(a >= 0 for a in areas) and max(areas) > 1.0
+    off = tmp_path / "off.json"
+    r = cli("run", "left-turn-truck-clear", "--no-memory", "--max-time", "1", "--json", str(off))
+    doc = json.loads(off.read_text())
+    assert doc["memory"] is False and "memory" not in doc["timing_ms"]
+    assert all("seen_empty_area" not in s for s in doc["per_step"])
+
+
+def test_sweep_runs_each_setting_with_and_without_the_memory(tmp_path: Path) -> None:
+    out = tmp_path / "sweep.json"
+    r = cli(
+        "sweep", "left-turn-truck-clear", "-t", "risk=0.01", "--memory", "--no-memory",
+        "--max-time", "1", "-j", "2", "--json", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    runs = json.loads(out.read_text())["runs"]
+    assert [(x["setting"], x["memory"]) for x in runs] == [
+        ("baseline", False),
+        ("risk=0.01", False),
+        ("risk=0.01, memory", True),
+    ]
+    assert "risk=0.01, memory" in r.stdout
+
+
 def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     r = cli("bench", "--quick", "--json", str(out), timeout=600)

@@ -332,6 +332,18 @@ BAD_OPTIONS = {
     "unknown command": (["frobnicate"], ["invalid choice", "'frobnicate'"]),
     "no command": ([], ["COMMAND"]),
     "unknown option": (["run", "{base}", "--fast"], ["unrecognized arguments: --fast"]),
+    "memory and no memory": (
+        ["run", "{base}", "--memory", "--no-memory"],
+        ["--no-memory", "not allowed with argument --memory"],
+    ),
+    "memory without occlusion": (
+        ["run", "{base}", "--memory", "--no-occlusion"],
+        ["--memory needs the occlusion module"],
+    ),
+    "sweep memory without limits": (
+        ["sweep", "{base}", "--memory"],
+        ["--memory", "give -t"],
+    ),
 }
 
 

@@ -324,6 +324,28 @@ def test_limit_controls_log_sliders_disabled_when_off_and_reset(insp, page):
     assert insp.wait_idle(120)
 
 
+def test_occlusion_memory_is_a_limit_of_the_page(insp, page):
+    """The memory toggle lives in the Limits tab, per page: off at first (the paper's
+    method), part of the run the page asks for, greyed out and left out of the run with
+    the occlusion module off, off again after a reset."""
+    ui = page.panel
+    assert not ui.h_memory.value and not page.memory and not page.wanted_key()[3]
+    ui.h_memory.value = True
+    assert page.memory and page.wanted_key()[3]
+    ui.h_occlusion.value = False
+    assert ui.h_memory.disabled and not page.wanted_key()[3]
+    ui.h_occlusion.value = True
+    assert not ui.h_memory.disabled and page.wanted_key()[3]
+    assert insp.wait_idle(180)
+    run = insp.runs.get(page.wanted_key())
+    assert run.config.memory and all(f.recall is not None for f in run.frames)
+    page.refresh(wait=True)
+    assert "· memory" in page.panel.h_summary.content  # the Run tab names the setting
+    ui.reset_limits()
+    assert not page.memory and not ui.h_memory.value
+    assert insp.wait_idle(180)
+
+
 def test_a_scenario_that_fails_to_load_clears_the_scene(tmp_path):
     """From a drawn scenario to a file with an obstacle of negative width: the scene is
     emptied (nothing of the previous scenario stays) and the page says what failed."""

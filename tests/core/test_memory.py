@@ -196,6 +196,25 @@ def test_what_it_remembers_was_once_visible(poses, rows, dts):
             assert shapely.difference(strips, shapely.union(ever, static)).area <= 1e-2
 
 
+def test_a_static_obstacle_no_longer_detected_is_no_longer_known_free():
+    """A parked car's footprint counts as free of pedestrians while it is detected; once a
+    truck (9 x 3.5 m at x = 12.5) hides it, it is not known free any more (the memory holds
+    only what was seen)."""
+    road, sensor, mm = _street()
+    car = _scene_obstacles([(20.0, -2.75, 0.0, 0.0)])
+    vis = sensor.view(np.array([5.0, 0.0]), 0.0, car)
+    first, _ = remember(mm, OcclusionMemory(), vis, car, 0.0, sensor.config)
+    fp = car.footprints[0]
+    assert shapely.difference(fp, first.free).area < 1e-6  # known free: a car stands there
+    truck = obstacles([(7, 12.5, -2.75, 0.0, 5.0, 9.0, 3.5, False)])
+    vis2 = sensor.view(np.array([5.0, 0.0]), 0.0, truck)
+    assert shapely.intersection(vis2.visible, fp).area < 1e-9  # the car is out of sight
+    later, _ = remember(mm, first, vis2, truck, 0.1, sensor.config)
+    assert shapely.intersection(later.free, fp).area < 1e-6
+    ever = shapely.union(vis.visible, vis2.visible)
+    assert shapely.difference(later.pedestrian, ever).area <= TOL
+
+
 @FAST
 @given(pose=street_pose, rows=st.lists(street_obstacle, max_size=4))
 def test_without_memory_nothing_and_a_fresh_memory_places_the_same_phantoms(pose, rows):
