@@ -36,6 +36,7 @@ and the view what the memory gains (`Recall.seen_empty`, the layer "memory").
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -459,15 +460,15 @@ def _ahead(area: BaseGeometry, vis: Visibility, sensor: SensorConfig) -> BaseGeo
     drives away from piles up edges every step)."""
     if area.is_empty:
         return area
-    o, h, r = vis.origin, vis.heading, sensor.radius
-    u = np.array([np.cos(h), np.sin(h)])
-    pts = [o + r * np.array(e) for e in ((1, 0), (-1, 0), (0, 1), (0, -1))]
-    pts = [p for p in pts if (p - o) @ u >= -KEEP_BEHIND]
-    half = np.sqrt(max(r * r - KEEP_BEHIND**2, 0.0))
-    n = np.array([-u[1], u[0]])
-    pts += [o - KEEP_BEHIND * u + half * n, o - KEEP_BEHIND * u - half * n]
-    lo, hi = np.min(pts, axis=0), np.max(pts, axis=0)
-    return shapely.clip_by_rect(area, lo[0], lo[1], hi[0], hi[1])
+    (ox, oy), r, b = vis.origin, sensor.radius, KEEP_BEHIND
+    c, s = math.cos(vis.heading), math.sin(vis.heading)
+    # the disc's extreme points that lie ahead of the cut, and the cut's ends on the disc
+    half = math.sqrt(max(r * r - b * b, 0.0))
+    xs = [ox - b * c - half * s, ox - b * c + half * s]
+    ys = [oy - b * s + half * c, oy - b * s - half * c]
+    xs += [ox + r * e for e in (1, -1) if r * e * c >= -b]
+    ys += [oy + r * e for e in (1, -1) if r * e * s >= -b]
+    return shapely.clip_by_rect(area, min(xs), min(ys), max(xs), max(ys))
 
 
 def _shrink(area: BaseGeometry, d: float) -> BaseGeometry:

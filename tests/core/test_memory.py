@@ -244,6 +244,26 @@ def test_the_closed_loop_carries_no_memory_unless_asked():
 
 
 @FAST
+@given(h=st.floats(-np.pi, np.pi), r=st.floats(5.0, 80.0))
+def test_the_pedestrian_area_is_only_cut_behind_the_ego_or_beyond_the_range(h, r):
+    """What the memory keeps of its pedestrian area (`_ahead`): all that lies within the
+    sensor range and no more than KEEP_BEHIND behind the ego, along its heading."""
+    from occluscope.core.memory import KEEP_BEHIND, _ahead
+
+    class Pose:  # the two fields _ahead reads of a Visibility
+        origin, heading = np.array([3.0, -2.0]), h
+
+    big = shapely.box(-200, -200, 200, 200)
+    kept = _ahead(big, Pose, SensorConfig(radius=r))
+    rng = np.random.default_rng(0)
+    p = Pose.origin + rng.uniform(-r, r, size=(2000, 2))
+    d = p - Pose.origin
+    inside = (np.hypot(*d.T) <= r) & (d @ [np.cos(h), np.sin(h)] >= -KEEP_BEHIND)
+    assert shapely.covers(kept, shapely.points(p[inside])).all()
+    assert kept.area < big.area  # it does cut
+
+
+@FAST
 @given(
     a=st.lists(st.tuples(st.integers(1, 3), st.floats(0, 50), st.floats(0, 10)), max_size=6),
     b=st.lists(st.tuples(st.integers(1, 3), st.floats(0, 50), st.floats(0, 10)), max_size=6),
