@@ -15,6 +15,7 @@ from .conflict_zones import conflict_drawables
 from .drawables import Drawable, Labels
 from .ego import ego_drawables
 from .labels import layout
+from .memory import memory_drawables
 from .obstacles import obstacle_drawables
 from .phantoms import phantom_drawables
 from .road import road_drawables
@@ -26,6 +27,7 @@ LAYERS: tuple[str, ...] = (
     "road",
     "visibility",
     "conflict_zones",
+    "memory",
     "spawn_points",
     "phantoms",
     "trajectories",
@@ -56,6 +58,7 @@ def frame_drawables(frame: Any, config: Any = None) -> dict[str, list[Drawable]]
     layers = {
         "visibility": visibility_drawables(frame.visibility, radius, fov),
         "conflict_zones": conflict_drawables(getattr(frame, "zones", None)),
+        "memory": memory_drawables(frame),
         "spawn_points": spawn_drawables(frame.spawn),
         "phantoms": phantom_drawables(frame.predictions),
         "trajectories": trajectory_drawables(

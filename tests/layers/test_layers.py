@@ -37,6 +37,7 @@ def test_layer_names_and_order():
         "road",
         "visibility",
         "conflict_zones",
+        "memory",
         "spawn_points",
         "phantoms",
         "trajectories",
