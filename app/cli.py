@@ -55,6 +55,33 @@ def _jobs(text: str) -> int:
     return v
 
 
+def _engine_args(p: argparse.ArgumentParser) -> None:
+    """Where the runs execute and where they stream to (sweep and tune)."""
+    p.add_argument("--jobs", "-j", type=_jobs, metavar="N", help="runs at a time (local CPUs)")
+    p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install 'occluscope[ray]')",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="with --engine ray: an existing cluster (host:port, ray://host:port or auto); "
+        "default: a local Ray instance of --jobs CPUs",
+    )
+    p.add_argument(
+        "--results",
+        metavar="PATH.jsonl",
+        help="stream every run to this file as it finishes (one JSON line per run)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --results: continue the file, skipping the runs it holds (errors rerun)",
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="occluscope",
@@ -110,12 +137,17 @@ def parser() -> argparse.ArgumentParser:
         metavar="NAME=V1,V2,...",
         help="each value is its own run (repeatable)",
     )
-    s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
+    _engine_args(s)
     s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
     s.add_argument("--keep-overlapping", action="store_true", help=keep_help)
-    s.add_argument("--json", metavar="PATH")
+    s.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     s.add_argument("--recordings", metavar="DIR", help="write a .rrd for every failed run")
     s.add_argument("--record-all", action="store_true", help="with --recordings: every run")
+    s.add_argument(
+        "--summary",
+        metavar="PATH.jsonl",
+        help="print the table and summary of a results file (no runs)",
+    )
     s.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
 
     v = sub.add_parser("serve", help="open the browser inspector")

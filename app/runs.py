@@ -6,9 +6,9 @@ import json
 import os
 import warnings
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +20,21 @@ from occluscope.core.simulation import Run, SimConfig, SimulationError, simulate
 from .common import (
     Progress,
     UserError,
+    atomic_write_bytes,
     atomic_write_text,
     check_writable,
     load_scenario,
     scenario_folder,
     scenario_path,
+)
+from .engines import RAY_MISSING, Engine, Task, execute, open_engine
+from .results import (
+    Results,
+    check_results_path,
+    config_dict,
+    file_sha256,
+    read_records,
+    run_id,
 )
 
 
@@ -227,71 +237,145 @@ def sweep_settings(scenarios: list[str], items: list[str] | None) -> list[Settin
     return out
 
 
-def _run_one(
-    setting: Setting,
-    scenario_dir: str | None,
-    max_time: float | None,
-    rec_dir: str | None,
-    record_all: bool,
-    keep_overlapping: bool = False,
-) -> dict:
-    """One run of a sweep as a row; any failure (a bad file, a route that cannot be
-    planned, a bug) becomes a row with its one-line error instead of ending the sweep."""
-    base = {"scenario": setting.scenario, "setting": setting.label}
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        try:
-            row = _simulate_row(
-                setting, scenario_dir, max_time, rec_dir, record_all, keep_overlapping
-            )
-        except UserError as e:
-            row = {**base, "error": str(e)}
-        except Exception as e:  # noqa: BLE001 - one bad file never ends a sweep
-            msg = " ".join(str(e).split())[:300]
-            row = {**base, "error": f"internal error: {type(e).__name__}: {msg}"}
-    notes = list(dict.fromkeys(" ".join(str(w.message).split()) for w in caught))
-    if notes:
-        row["warnings"] = notes
-    return row
+@dataclass(frozen=True)
+class RunOptions:
+    """What every run of a sweep shares besides its limits."""
+
+    scenario_dir: str | None = None
+    max_time: float | None = None
+    keep_overlapping: bool = False
+    recordings: Path | None = None
+    record_all: bool = False
 
 
-def _simulate_row(setting, scenario_dir, max_time, rec_dir, record_all, keep_overlapping) -> dict:
-    world = load_scenario(setting.scenario, scenario_dir)
-    thresholds = Thresholds.from_mapping(setting.thresholds)
-    cfg = SimConfig(
-        thresholds=thresholds,
-        occlusion=setting.occlusion,
-        max_time=max_time,
-        keep_overlapping=keep_overlapping,
-    )
+class Runner:
+    """Runs settings on an engine (started on first use), streaming each finished run to
+    the results file, and taking the runs the results file already holds from it."""
+
+    def __init__(
+        self,
+        engine: str = "local",
+        jobs: int | None = None,
+        address: str | None = None,
+        options: RunOptions = RunOptions(),
+        results: Results | None = None,
+    ) -> None:
+        self.engine_name, self.jobs, self.address = engine, jobs, address
+        self.options = options
+        self.results = results
+        self.engine: Engine | None = None
+        self._files: dict[str, tuple[str, str] | str] = {}  # scenario -> (display, sha) | error
+        self.ran = 0  # runs executed (not taken from the results file)
+
+    def config(self, setting: Setting) -> SimConfig:
+        return sim_config(
+            Thresholds.from_mapping(setting.thresholds),
+            setting.occlusion,
+            self.options.max_time,
+            self.options.keep_overlapping,
+        )
+
+    def _file(self, scenario: str) -> tuple[str, str] | str:
+        """(display path, SHA-256) of a scenario's file, or the error reading it."""
+        if scenario not in self._files:
+            path = scenario_path(scenario, self.options.scenario_dir)
+            try:
+                self._files[scenario] = (str(path), file_sha256(path.read_bytes()))
+            except OSError as e:
+                self._files[scenario] = f"{scenario}: cannot read ({e.strerror or e})"
+        return self._files[scenario]
+
+    def run(self, settings: list[Setting], label: str = "sweep") -> list[dict[str, Any]]:
+        """One row per setting, in order; a run planned twice (the same file under two
+        names, or the same setting) runs once."""
+        rows: list[dict[str, Any] | None] = [None] * len(settings)
+        todo: dict[str, list[int]] = {}  # run_id -> indexes of settings
+        tasks: dict[str, tuple[Task, dict[str, Any]]] = {}
+        for i, s in enumerate(settings):
+            f = self._file(s.scenario)
+            if isinstance(f, str):
+                rows[i] = {"scenario": s.scenario, "setting": s.label, "error": f}
+                continue
+            display, sha = f
+            cfg = self.config(s)
+            cfgd = config_dict(cfg)
+            rid = run_id(sha, cfgd)
+            kept = self.results.done.get(rid) if self.results else None
+            if kept is not None:
+                rows[i] = {**kept, "scenario": s.scenario, "setting": s.label}
+                continue
+            if rid not in todo:
+                record = self._record_policy()
+                tasks[rid] = (Task(s.scenario, display, s.label, cfg, sha, record), cfgd)
+            todo.setdefault(rid, []).append(i)
+        if not todo:
+            return [r for r in rows if r is not None]
+        if self.engine is None:
+            self.engine = open_engine(self.engine_name, self.jobs, self.address, len(todo))
+        keys = list(todo)
+        bar = Progress(len(keys), label)
+
+        def read(task: Task) -> bytes | dict[str, Any]:
+            try:
+                data = Path(task.display).read_bytes()
+            except OSError as e:
+                return {"error": f"{task.scenario}: cannot read ({e.strerror or e})"}
+            if file_sha256(data) != task.sha:
+                return {"error": f"{task.scenario}: the file changed during the sweep"}
+            return data
+
+        def done(k: int, row: dict[str, Any], rrd: bytes | None) -> None:
+            rid = keys[k]
+            task, cfgd = tasks[rid]
+            setting = settings[todo[rid][0]]
+            row = {"scenario": task.scenario, "setting": task.label, **row}
+            if rrd is not None and self.options.recordings is not None:
+                name = f"{Path(task.scenario).stem}__{setting.slug}.rrd"
+                path = self.options.recordings / name
+                atomic_write_bytes(path, rrd, "recording")
+                row["recording"] = str(path)
+            record = {
+                "run_id": rid,
+                **row,
+                "file_sha256": task.sha,
+                "occluscope": _version(),
+                "config": cfgd,
+            }
+            if self.results is not None:
+                self.results.append(record)
+            for i in todo[rid]:
+                rows[i] = {**record, "scenario": settings[i].scenario}
+            self.ran += 1
+            bar.advance(note=f"{Path(task.scenario).stem} {task.label}")
+
+        execute(self.engine, ((k, tasks[rid][0]) for k, rid in enumerate(keys)), read, done)
+        bar.close()
+        return [r for r in rows if r is not None]
+
+    def _record_policy(self) -> str:
+        if self.options.recordings is None:
+            return ""
+        return "all" if self.options.record_all else "failed"
+
+    def close(self) -> None:
+        if self.engine is not None:
+            self.engine.close()
+            self.engine = None
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
-        run = simulate(world, cfg)
-    except SimulationError as e:
-        raise UserError(simulation_error(setting.scenario, world, e)) from None
-    row = report.brief(run)
-    row["scenario"] = setting.scenario
-    row["setting"] = setting.label
-    failed = (
-        run.outcome != "goal_reached"
-        or any(f.fallback for f in run.frames)
-        or any(not (f.valid & f.feasible & f.collision_free).any() for f in run.frames)
-    )
-    if rec_dir and (record_all or failed):
-        from .record import write_recording
-
-        name = Path(setting.scenario).stem
-        path = Path(rec_dir) / f"{name}__{setting.slug}.rrd"
-        write_recording(run, path)
-        row["recording"] = str(path)
-    return row
-
-
-def _ignore_sigint() -> None:
-    """Sweep workers leave Ctrl-C to the parent (which stops them): no tracebacks."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return version("occluscope")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def columns(head: tuple[str, ...], body: list[tuple[str, ...]]) -> list[str]:
@@ -392,8 +476,36 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def recordings_folder(path: str | None) -> Path | None:
+    if not path:
+        return None
+    rd = Path(path)
+    if rd.exists() and not rd.is_dir():
+        raise UserError(f"recordings folder {rd}: exists and is not a folder")
+    rd.mkdir(parents=True, exist_ok=True)
+    if not os.access(rd, os.W_OK):
+        raise UserError(f"recordings folder {rd}: not writable")
+    return rd
+
+
+def check_engine_args(args) -> None:
+    """The engine and results options that only make sense together."""
+    if args.ray_address and args.engine != "ray":
+        raise UserError("--ray-address needs --engine ray")
+    if args.resume and not args.results:
+        raise UserError("--resume needs --results PATH.jsonl (the file to continue)")
+    if args.engine == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise UserError(RAY_MISSING)
+
+
 def cmd_sweep(args) -> int:
+    if args.summary:
+        return cmd_summary(args)
     scenario_folder(args.scenario_dir)
+    check_engine_args(args)
     if args.paper:
         settings = paper_settings(args.scenario, args.threshold)
     else:
@@ -402,52 +514,76 @@ def cmd_sweep(args) -> int:
         names = expand_scenarios(args.scenario, args.scenario_dir)
         settings = sweep_settings(names, args.threshold)
     json_path = check_writable(Path(args.json), "JSON output") if args.json else None
-    if args.recordings:
-        rd = Path(args.recordings)
-        if rd.exists() and not rd.is_dir():
-            raise UserError(f"recordings folder {rd}: exists and is not a folder")
-        rd.mkdir(parents=True, exist_ok=True)
-        if not os.access(rd, os.W_OK):
-            raise UserError(f"recordings folder {rd}: not writable")
-    jobs = args.jobs or min(len(settings), os.cpu_count() or 1)
-    rows: list[dict | None] = [None] * len(settings)
-    bar = Progress(len(settings), "sweep")
-    work = (
+    results_path = check_results_path(args.results, args.resume) if args.results else None
+    options = RunOptions(
         args.scenario_dir,
         args.max_time,
-        args.recordings,
-        args.record_all,
         args.keep_overlapping,
+        recordings_folder(args.recordings),
+        args.record_all,
     )
-    if jobs == 1:
-        for i, s in enumerate(settings):
-            rows[i] = _run_one(s, *work)
-            bar.advance(note=f"{Path(s.scenario).stem} {s.label}")
-    else:
-        ex = ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
-        try:
-            futs = {ex.submit(_run_one, s, *work): i for i, s in enumerate(settings)}
-            for fut in as_completed(futs):
-                i = futs[fut]
-                rows[i] = fut.result()
-                bar.advance(note=f"{Path(settings[i].scenario).stem} {settings[i].label}")
-        except BaseException:
-            # Ctrl-C: stop the other runs now instead of waiting for them.
-            for proc in list((getattr(ex, "_processes", None) or {}).values()):
-                proc.terminate()
-            ex.shutdown(wait=True, cancel_futures=True)
-            raise
-        ex.shutdown()
-    bar.close()
-    done = [r for r in rows if r is not None]
-    print(format_table(done))
-    summary = summarize(done)
-    print()
-    print(format_paper(done) if args.paper else format_summary(summary))
-    if json_path:
-        atomic_write_text(json_path, json.dumps({"runs": done, "summary": summary}, indent=1))
-        print(f"json: {json_path}")
+    results = Results(results_path, args.resume) if results_path else None
+    try:
+        with Runner(args.engine, args.jobs, args.ray_address, options, results) as runner:
+            rows = runner.run(settings)
+    finally:
+        if results is not None:
+            results.close()
+    if results is not None and runner.ran < len(rows):
+        print(f"resumed: {len(rows) - runner.ran} of {len(rows)} runs taken from {results_path}")
+    print_sweep(rows, args.paper, json_path)
+    if results_path:
+        print(f"results: {results_path}")
     return 0
+
+
+def print_sweep(rows: list[dict], paper: bool, json_path: Path | None) -> None:
+    print(format_table(rows))
+    summary = summarize(rows)
+    print()
+    print(format_paper(rows) if paper else format_summary(summary))
+    if json_path:
+        atomic_write_text(json_path, json.dumps({"runs": rows, "summary": summary}, indent=1))
+        print(f"json: {json_path}")
+
+
+def cmd_summary(args) -> int:
+    """The table and summary of a results file alone (`sweep --summary PATH.jsonl`)."""
+    given = [
+        o
+        for o, v in (
+            ("SCENARIO_OR_DIR", args.scenario),
+            ("-t", args.threshold),
+            ("--paper", args.paper),
+            ("--results", args.results),
+            ("--resume", args.resume),
+            ("--recordings", args.recordings),
+        )
+        if v
+    ]
+    if given:
+        raise UserError(f"--summary reads a results file alone: leave out {', '.join(given)}")
+    json_path = check_writable(Path(args.json), "JSON output") if args.json else None
+    path = Path(args.summary)
+    if path.is_dir():
+        raise UserError(f"results file {path}: is a directory")
+    records, torn = read_records(path)
+    if torn:
+        warnings.warn(
+            f"results file {path}: its last line is torn (a sweep killed while writing it); "
+            "left out",
+            stacklevel=1,
+        )
+    if not records:
+        raise UserError(f"results file {path}: holds no runs")
+    print_sweep(sorted(records, key=_plan_order), False, json_path)
+    return 0
+
+
+def _plan_order(r: dict) -> tuple:
+    """Scenario, baseline first, then the settings by name (a file's completion order
+    is the engine's)."""
+    return (str(r.get("scenario")), r.get("setting") != "baseline", str(r.get("setting")))
 
 
 def run_or_error(fn, args) -> int:
