@@ -216,11 +216,20 @@ class RayEngine:
             "log_to_driver": False,
             "logging_level": logging.WARNING,
         }
+        if address:
+            _reachable(address)
         try:
             if address:
                 ray.init(address=address, **kw)
             else:
-                ray.init(num_cpus=jobs or os.cpu_count() or 1, **kw)
+                # always a new instance (never one `ray start` left on this machine),
+                # talking over the loopback interface only
+                ray.init(
+                    address="local",
+                    num_cpus=jobs or os.cpu_count() or 1,
+                    _node_ip_address="127.0.0.1",
+                    **kw,
+                )
         except Exception as e:  # noqa: BLE001 - Ray raises many kinds here
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
             raise UserError(f"cannot start or reach {where}: {one_line(e)}") from None
@@ -265,6 +274,25 @@ class RayEngine:
     def close(self) -> None:
         if self.ray.is_initialized():
             self.ray.shutdown()
+
+
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail in one line when nothing listens at a cluster's host:port (Ray itself would
+    retry for minutes)."""
+    import socket
+
+    if address == "auto":
+        return  # Ray finds the cluster started on this machine, or says there is none
+    hostport = address.removeprefix("ray://").rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise UserError(f"--ray-address {address!r}: expected HOST:PORT, ray://HOST:PORT or auto")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise UserError(
+            f"--ray-address {address}: no Ray cluster answers there ({e.strerror or e})"
+        ) from None
 
 
 def open_engine(name: str, jobs: int | None, address: str | None, n_runs: int) -> Engine:
