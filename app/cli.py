@@ -150,6 +150,52 @@ def parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
 
+    tu = sub.add_parser(
+        "tune",
+        help="per metric, the loosest limit that avoids every collision with a hidden road user",
+    )
+    tu.add_argument(
+        "scenario",
+        nargs="*",
+        metavar="SCENARIO_OR_DIR",
+        help="bundled families (NAME stands for NAME and NAME-clear), CommonRoad files, "
+        "or folders (X.xml and X-clear.xml pair)",
+    )
+    tu.add_argument(
+        "--metric", "-m", action="append", metavar="NAME", help="a metric to tune (repeatable)"
+    )
+    tu.add_argument(
+        "--per-family",
+        action="store_true",
+        help="tune each family (or unpaired file) on its own, instead of all together",
+    )
+    tu.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.05,
+        metavar="FRACTION",
+        help="stop when the next looser value tried is within this fraction (default 0.05)",
+    )
+    tu.add_argument(
+        "--scan",
+        type=int,
+        default=5,
+        metavar="N",
+        help="values of the first scan over the metric's range, both ends included (default 5)",
+    )
+    tu.add_argument(
+        "--reference",
+        action="append",
+        metavar="NAME=VALUE",
+        help="also try this limit and report it beside the tuned one (e.g. risk=0.01)",
+    )
+    _engine_args(tu)
+    tu.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    tu.add_argument("--keep-overlapping", action="store_true", help=keep_help)
+    tu.add_argument("--json", metavar="PATH", help="write the tuned limits and every value tried")
+    tu.add_argument("--plot", metavar="PATH.svg", help="write the time lost vs limit as SVG")
+    tu.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
+
     v = sub.add_parser("serve", help="open the browser inspector")
     v.add_argument("scenario", nargs="?", default="left-turn-cyclist", metavar="SCENARIO")
     v.add_argument("--scenario-dir", metavar="DIR", help="also offer the XML files of DIR")
@@ -216,6 +262,10 @@ def _dispatch(args) -> int:
         from .runs import cmd_sweep
 
         return cmd_sweep(args)
+    if args.command == "tune":
+        from .tune import cmd_tune
+
+        return cmd_tune(args)
     if args.command == "serve":
         from .inspector import cmd_serve
 
