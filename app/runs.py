@@ -492,6 +492,8 @@ def check_engine_args(args) -> None:
     """The engine and results options that only make sense together."""
     if args.ray_address and args.engine != "ray":
         raise UserError("--ray-address needs --engine ray")
+    if args.ray_address and args.jobs:
+        raise UserError("--jobs sizes a local Ray instance: on a cluster its CPUs decide")
     if args.resume and not args.results:
         raise UserError("--resume needs --results PATH.jsonl (the file to continue)")
     if args.engine == "ray":

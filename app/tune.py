@@ -124,7 +124,6 @@ class Search:
     scan: int
     references: tuple[float, ...] = ()
     probes: dict[float, Probe] = field(default_factory=dict)
-    _first: bool = True
 
     @property
     def maximum(self) -> bool:
@@ -189,8 +188,7 @@ class Search:
 
     def wanted(self) -> list[float]:
         """The values to try next (none: the search is done)."""
-        if self._first:
-            self._first = False
+        if not self.probes:  # first the scan
             strict, loose = self.ends()
             xs = np.linspace(0.0, 1.0, self.scan)
             vals = [self.between(strict, loose, float(x)) for x in xs] + list(self.references)

@@ -236,6 +236,10 @@ BAD = {
         ["{base}", "--engine", "ray", "--ray-address", "nowhere"],
         ["expected HOST:PORT"],
     ),
+    "jobs on a cluster": (
+        ["{base}", "--engine", "ray", "--ray-address", "auto", "-j", "2"],
+        ["--jobs sizes a local Ray instance"],
+    ),
     "engine unknown": (["{base}", "--engine", "spark"], ["invalid choice: 'spark'"]),
     "summary with scenarios": (["{base}", "--summary", "{tmp}/r.jsonl"], ["leave out"]),
     "summary missing": (["--summary", "{tmp}/none.jsonl"], ["no such file"]),

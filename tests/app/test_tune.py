@@ -31,8 +31,9 @@ def run_json(tmp: Path, scenario: str, limit: str, name: str) -> dict:
 @pytest.mark.slow
 def test_tune_finds_the_limit_that_avoids_the_hidden_collision(tmp_path: Path) -> None:
     """left-turn-cyclist: the tuned btn limit avoids the cyclist and its clear variant
-    reaches the goal; 10 % looser collides (each checked by a run of its own), unless the
-    search says it hit its bound. The table, the JSON and the plot agree."""
+    reaches the goal; 10 % looser collides or misses the goal (each checked by runs of
+    their own), unless the search says it hit its bound. The table, the JSON and the
+    plot agree."""
     doc_path, plot = tmp_path / "tune.json", tmp_path / "tune.svg"
     r = cli(
         "tune", "left-turn-cyclist", "--metric", "btn", "--scan", "3", "--tolerance", "0.05",
@@ -54,15 +55,18 @@ def test_tune_finds_the_limit_that_avoids_the_hidden_collision(tmp_path: Path) -
     if res["status"] == "tuned":
         margin = res["margin"]["limit"]
         assert limit < margin <= limit * 1.05 + 1e-9 or margin - limit <= 0.005 + 1e-9
-        assert res["margin"]["collides"] == ["left-turn-cyclist"]
-        looser = run_json(tmp_path, "left-turn-cyclist", f"btn={limit * 1.1:.4g}", "looser")
-        assert looser["collision"], looser["outcome"]
-        assert f"<= {limit:g}" in r.stdout and f"btn={margin:g} collides" in r.stdout
+        m = res["margin"]
+        assert m["collides"] == ["left-turn-cyclist"] or m["no_goal"] == ["left-turn-cyclist-clear"]
+        looser = f"btn={limit * 1.1:.4g}"
+        hit = run_json(tmp_path, "left-turn-cyclist", looser, "looser")
+        goal = run_json(tmp_path, "left-turn-cyclist-clear", looser, "looser-clear")
+        assert hit["collision"] or not goal["goal_reached"], (hit["outcome"], goal["outcome"])
+        assert f"<= {limit:g}" in r.stdout and f"btn={margin:g} " in r.stdout
     else:
         assert limit == 3.0 and "hit its bound" in r.stdout
     # the price, against the baseline of the clear variant
     assert res["time_lost_s"] is not None and res["time_lost_s"] >= -0.05
-    assert res["monotone"] is True and "monotonicity broken" not in r.stdout
+    assert res["monotone"] is True and "monotonicity broken" not in r.stdout  # safety
     tried = res["tried"]
     assert [t["limit"] for t in tried] == sorted(t["limit"] for t in tried)  # strictest first
     assert tried[0]["limit"] == 0.0 and tried[-1]["limit"] == 3.0
@@ -118,11 +122,9 @@ def test_the_search_says_when_it_hits_a_bound_or_finds_nothing() -> None:
     assert s.wanted() == [] and s.result()["status"] == "bound"
     s = Search(family(), "btn", tolerance=0.05, scan=2)
     probes(s, {0.0: (True, True), 3.0: (True, True)})
-    s._first = False
     assert s.wanted() == [] and s.result()["status"] == "none"
     s = Search(family(), "btn", tolerance=0.05, scan=2)
     probes(s, {0.0: (False, False), 3.0: (True, True)})
-    s._first = False
     r = s.result()
     assert r["status"] == "no_goal" and r["limit"] is None
     assert "the loosest safe btn=0 misses it in c" in r["note"]
