@@ -265,7 +265,9 @@ class Runner:
         self.results = results
         self.engine: Engine | None = None
         self._files: dict[str, tuple[str, str] | str] = {}  # scenario -> (display, sha) | error
-        self.ran = 0  # runs executed (not taken from the results file)
+        # every finished run by run_id: those of the results file, then this runner's
+        self.done: dict[str, dict[str, Any]] = dict(results.done) if results else {}
+        self.resumed = 0  # rows taken from the results file
 
     def config(self, setting: Setting) -> SimConfig:
         return sim_config(
@@ -300,9 +302,10 @@ class Runner:
             cfg = self.config(s)
             cfgd = config_dict(cfg)
             rid = run_id(sha, cfgd)
-            kept = self.results.done.get(rid) if self.results else None
+            kept = self.done.get(rid)
             if kept is not None:
                 rows[i] = {**kept, "scenario": s.scenario, "setting": s.label}
+                self.resumed += bool(self.results and rid in self.results.done)
                 continue
             if rid not in todo:
                 record = self._record_policy()
@@ -343,9 +346,9 @@ class Runner:
             }
             if self.results is not None:
                 self.results.append(record)
+            self.done[rid] = record
             for i in todo[rid]:
                 rows[i] = {**record, "scenario": settings[i].scenario}
-            self.ran += 1
             bar.advance(note=f"{Path(task.scenario).stem} {task.label}")
 
         execute(self.engine, ((k, tasks[rid][0]) for k, rid in enumerate(keys)), read, done)
@@ -531,8 +534,8 @@ def cmd_sweep(args) -> int:
     finally:
         if results is not None:
             results.close()
-    if results is not None and runner.ran < len(rows):
-        print(f"resumed: {len(rows) - runner.ran} of {len(rows)} runs taken from {results_path}")
+    if runner.resumed:
+        print(f"resumed: {runner.resumed} of {len(rows)} runs taken from {results_path}")
     print_sweep(rows, args.paper, json_path)
     if results_path:
         print(f"results: {results_path}")

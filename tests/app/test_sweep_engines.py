@@ -266,3 +266,27 @@ def test_engine_ray_without_ray_says_how_to_install_it(tmp_path: Path) -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     one_line_error(r, "pip install 'occluscope[ray]'")
+
+
+def test_the_same_file_under_two_names_is_one_run(tmp_path: Path) -> None:
+    """A run is its file's content and its configuration: a copy runs once, is listed
+    under both names, and a resumed sweep of the copy alone takes it from the file."""
+    data = scenarios.path_of(FAMILY[1]).read_bytes()
+    (tmp_path / "a.xml").write_bytes(data)
+    (tmp_path / "b.xml").write_bytes(data)
+    out = tmp_path / "runs.jsonl"
+    r = cli("sweep", tmp_path, "--max-time", "0.5", "-j", "1", "--results", out)
+    assert r.returncode == 0, r.stderr
+    (rec,) = read_records(out)[0]
+    assert Path(rec["scenario"]).name == "a.xml"
+    table = [ln.split()[0] for ln in r.stdout.splitlines() if ln.startswith(("a ", "b "))]
+    assert table == ["a", "b"]
+    (tmp_path / "a.xml").unlink()
+    r = cli("sweep", tmp_path / "b.xml", "--max-time", "0.5", "--results", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert f"resumed: 1 of 1 runs taken from {out}" in r.stdout
+    assert len(read_records(out)[0]) == 1
+    # another configuration of the same file is another run
+    r = cli("sweep", tmp_path / "b.xml", "--max-time", "0.6", "--results", out, "--resume")
+    assert r.returncode == 0 and "resumed:" not in r.stdout, r.stdout
+    assert len(read_records(out)[0]) == 2
