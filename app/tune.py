@@ -63,7 +63,11 @@ class Group:
     @property
     def live(self) -> list[str]:
         """The scenarios that must reach the goal under a limit."""
-        return [sc for sc in self.roles if self.baseline[sc].get("goal_reached")]
+        return [
+            sc
+            for sc, role in self.roles.items()
+            if role != "hidden" and self.baseline[sc].get("goal_reached")
+        ]
 
 
 def groups_of(items: list[str], scenario_dir: str | None, per_family: bool) -> list[Group]:

@@ -89,8 +89,8 @@ def probes(search: Search, outcome: dict[float, tuple[bool, bool]]) -> None:
 
 def family() -> Group:
     g = Group("f", {"h": "hidden", "c": "clear"})
-    g.baseline = {
-        "h": {"goal_reached": False, "min_velocity": 4.0},
+    g.baseline = {  # a hidden variant is not held to the goal, even where its baseline got there
+        "h": {"goal_reached": True, "time_to_goal": 10.0, "min_velocity": 4.0},
         "c": {"goal_reached": True, "time_to_goal": 11.0, "min_velocity": 5.0},
     }
     return g
