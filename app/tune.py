@@ -5,9 +5,10 @@ A stricter limit never makes the ego less safe (monotone safety, which the proje
 tests check on the bundled scenarios), so for each metric the values that avoid every
 collision with a hidden road user form one interval from the strictest end of the
 metric's range to a boundary; the search scans the range coarsely, then bisects the
-bracket [loosest safe value tried, next looser value tried] until it is within the
-tolerance. Every value tried runs every scenario of the group, so a looser value that is
-safe where a stricter one collided (monotonicity broken) shows, and is reported.
+bracket [loosest value tried that is safe and reaches the goal, next looser value tried]
+until it is within the tolerance. Every value tried runs every scenario of the group, so
+a looser value that is safe where a stricter one collided (monotonicity broken) shows,
+and is reported.
 
 Roles: the hidden variant of a family (`X` beside `X-clear`) is to be kept safe; a clear
 variant (`X-clear`) must still reach the goal; any other file must reach the goal if its
@@ -291,7 +292,8 @@ class Search:
             )
         elif u is None:
             out["status"] = "bound"
-            out["note"] = f"the search hit its bound: every {self.metric} up to {s:g} is safe"
+            way = "up" if self.maximum else "down"
+            out["note"] = f"the search hit its bound: every {self.metric} {way} to {s:g} is safe"
         else:
             out["status"] = "tuned"
         if u is not None:
@@ -406,14 +408,19 @@ def format_results(results: list[dict[str, Any]]) -> str:
                 str(len(r["tried"])),
             )
         )
-        if r.get("note"):
+        if r.get("note") and r["status"] != "bound":  # the status says it
             notes.append(f"{r['family']} {r['metric']}: {r['note']}")
         for b in r.get("broken", []):
             notes.append(f"{r['family']} {r['metric']}: monotonicity broken: {b}")
         for b in r.get("goal_not_monotone", []):
             notes.append(f"{r['family']} {r['metric']}: reaching the goal not monotone: {b}")
     lines = columns(head, body)
-    return "\n".join(lines + ([""] + notes if notes else []))
+    legend = [
+        "status: tuned (the margin collides or misses the goal); bound: the loosest end of",
+        "the range is safe; none: even the strictest collides; no_goal: no safe value tried",
+        "reaches the goal. Time lost and min v: in the scenarios that must reach the goal.",
+    ]
+    return "\n".join(lines + legend + ([""] + notes if notes else []))
 
 
 def format_references(refs: list[dict[str, Any]]) -> str:
@@ -476,13 +483,14 @@ def _panel(r: dict[str, Any], ox: float, oy: float, w: float, h: float, pad: flo
         x0, x1 = x0 - 1, x1 + 1
     lost = [t["time_lost_s"] for t in tried if t["time_lost_s"] is not None]
     ymax = max([1.0, *lost]) * 1.15
+    ymin = min([0.0, *lost]) * 1.15  # a limit can also save time
     left, right, top, bottom = ox + pad, ox + w - 12, oy + 22, oy + h - 36
 
     def px(v: float) -> float:
         return left + (tx(v) - x0) / (x1 - x0) * (right - left)
 
     def py(y: float) -> float:
-        return bottom - y / ymax * (bottom - top)
+        return bottom - (y - ymin) / (ymax - ymin) * (bottom - top)
 
     op = "<=" if r["kind"] == "max" else ">="
     title = (
@@ -496,7 +504,8 @@ def _panel(r: dict[str, Any], ox: float, oy: float, w: float, h: float, pad: flo
         f'<line x1="{left}" y1="{bottom}" x2="{right}" y2="{bottom}" stroke="black"/>',
         f'<line x1="{left}" y1="{top}" x2="{left}" y2="{bottom}" stroke="black"/>',
         f'<text x="{left - 6}" y="{top + 4}" text-anchor="end">{ymax:.1f}</text>',
-        f'<text x="{left - 6}" y="{bottom + 4}" text-anchor="end">0</text>',
+        f'<text x="{left - 6}" y="{bottom + 4}" text-anchor="end">{ymin:.1f}</text>',
+        f'<line x1="{left}" y1="{py(0.0):.1f}" x2="{right}" y2="{py(0.0):.1f}" stroke="#bbb"/>',
         f'<text x="{ox + 12}" y="{(top + bottom) / 2}" transform="rotate(-90 {ox + 12} '
         f'{(top + bottom) / 2})" text-anchor="middle">time lost [s]</text>',
         f'<text x="{left}" y="{bottom + 14}">{min(xs):g}</text>',

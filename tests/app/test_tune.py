@@ -63,7 +63,7 @@ def test_tune_finds_the_limit_that_avoids_the_hidden_collision(tmp_path: Path) -
         assert hit["collision"] or not goal["goal_reached"], (hit["outcome"], goal["outcome"])
         assert f"<= {limit:g}" in r.stdout and f"btn={margin:g} " in r.stdout
     else:
-        assert limit == 3.0 and "hit its bound" in r.stdout
+        assert limit == 3.0 and "hit its bound" in res["note"] and " bound " in r.stdout
     # the price, against the baseline of the clear variant
     assert res["time_lost_s"] is not None and res["time_lost_s"] >= -0.05
     assert res["monotone"] is True and "monotonicity broken" not in r.stdout  # safety
