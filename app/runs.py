@@ -266,7 +266,9 @@ class Runner:
         self.engine: Engine | None = None
         self._files: dict[str, tuple[str, str] | str] = {}  # scenario -> (display, sha) | error
         # every finished run by run_id: those of the results file, then this runner's
-        self.done: dict[str, dict[str, Any]] = dict(results.done) if results else {}
+        self.done: dict[str, dict[str, Any]] = (
+            {k: lean(v) for k, v in results.done.items()} if results else {}
+        )
         self.resumed = 0  # rows taken from the results file
 
     def config(self, setting: Setting) -> SimConfig:
@@ -346,7 +348,7 @@ class Runner:
             }
             if self.results is not None:
                 self.results.append(record)
-            self.done[rid] = record
+            self.done[rid] = record = lean(record)
             for i in todo[rid]:
                 rows[i] = {**record, "scenario": settings[i].scenario}
             bar.advance(note=f"{Path(task.scenario).stem} {task.label}")
@@ -370,6 +372,12 @@ class Runner:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def lean(record: dict[str, Any]) -> dict[str, Any]:
+    """A run's record without its full configuration: that stays in the results file
+    (the rows of a sweep of thousands of files are kept, printed and written as JSON)."""
+    return {k: v for k, v in record.items() if k != "config"}
 
 
 def _version() -> str:
@@ -581,7 +589,7 @@ def cmd_summary(args) -> int:
         )
     if not records:
         raise UserError(f"results file {path}: holds no runs")
-    print_sweep(sorted(records, key=_plan_order), False, json_path)
+    print_sweep(sorted(map(lean, records), key=_plan_order), False, json_path)
     return 0
 
 
