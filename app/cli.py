@@ -55,6 +55,33 @@ def _jobs(text: str) -> int:
     return v
 
 
+def _engine_args(p: argparse.ArgumentParser) -> None:
+    """Where the runs execute and where they stream to (sweep and tune)."""
+    p.add_argument("--jobs", "-j", type=_jobs, metavar="N", help="runs at a time (local CPUs)")
+    p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install 'occluscope[ray]')",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="with --engine ray: an existing cluster (host:port, ray://host:port or auto); "
+        "default: a local Ray instance of --jobs CPUs",
+    )
+    p.add_argument(
+        "--results",
+        metavar="PATH.jsonl",
+        help="stream every run to this file as it finishes (one JSON line per run)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --results: continue the file, skipping the runs it holds (errors rerun)",
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="occluscope",
@@ -129,13 +156,64 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run them without it (the default; with --memory: each both ways)",
     )
-    s.add_argument("--jobs", "-j", type=_jobs, metavar="N")
+    _engine_args(s)
     s.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
     s.add_argument("--keep-overlapping", action="store_true", help=keep_help)
-    s.add_argument("--json", metavar="PATH")
+    s.add_argument("--json", metavar="PATH", help="write every run and the summary as JSON")
     s.add_argument("--recordings", metavar="DIR", help="write a .rrd for every failed run")
     s.add_argument("--record-all", action="store_true", help="with --recordings: every run")
+    s.add_argument(
+        "--summary",
+        metavar="PATH.jsonl",
+        help="print the table and summary of a results file (no runs)",
+    )
     s.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
+
+    tu = sub.add_parser(
+        "tune",
+        help="per metric, the loosest limit that avoids every collision with a hidden road user",
+    )
+    tu.add_argument(
+        "scenario",
+        nargs="*",
+        metavar="SCENARIO_OR_DIR",
+        help="bundled families (NAME stands for NAME and NAME-clear), CommonRoad files, "
+        "or folders (X.xml and X-clear.xml pair)",
+    )
+    tu.add_argument(
+        "--metric", "-m", action="append", metavar="NAME", help="a metric to tune (repeatable)"
+    )
+    tu.add_argument(
+        "--per-family",
+        action="store_true",
+        help="tune each family (or unpaired file) on its own, instead of all together",
+    )
+    tu.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.05,
+        metavar="FRACTION",
+        help="stop when the next looser value tried is within this fraction (default 0.05)",
+    )
+    tu.add_argument(
+        "--scan",
+        type=int,
+        default=5,
+        metavar="N",
+        help="values of the first scan over the metric's range, both ends included (default 5)",
+    )
+    tu.add_argument(
+        "--reference",
+        action="append",
+        metavar="NAME=VALUE",
+        help="also try this limit and report it beside the tuned one (e.g. risk=0.01)",
+    )
+    _engine_args(tu)
+    tu.add_argument("--max-time", type=_positive_float, metavar="SECONDS")
+    tu.add_argument("--keep-overlapping", action="store_true", help=keep_help)
+    tu.add_argument("--json", metavar="PATH", help="write the tuned limits and every value tried")
+    tu.add_argument("--plot", metavar="PATH.svg", help="write the time lost vs limit as SVG")
+    tu.add_argument("--scenario-dir", metavar="DIR", help=argparse.SUPPRESS)
 
     v = sub.add_parser("serve", help="open the browser inspector")
     v.add_argument("scenario", nargs="?", default="left-turn-cyclist", metavar="SCENARIO")
@@ -208,6 +286,10 @@ def _dispatch(args) -> int:
         from .runs import cmd_sweep
 
         return cmd_sweep(args)
+    if args.command == "tune":
+        from .tune import cmd_tune
+
+        return cmd_tune(args)
     if args.command == "serve":
         from .inspector import cmd_serve
 
