@@ -384,14 +384,15 @@ class Panel:
                         fixed[typed] = ok
                         why.append(text.correction(label, v, lo, hi, f"using {ok:g}"))
                     self.committed[typed] = ok
+            # the controls show the values used before the run for them is asked for
+            for name, v in fixed.items():
+                self.set_quietly(self.h_value[name], f"{v:g}")
+            if typed is not None:
+                self.set_quietly(self.h_scale[typed], to_scale(typed, self.committed[typed]))
             limits = {n: self.committed[n] for n in METRIC_UI if self.h_enable[n].value}
             occlusion = bool(self.h_occlusion.value)
             page.choose_limits(limits, occlusion)
             page.notice = "; ".join(why) or None
-        for name, v in fixed.items():  # show the value actually used
-            self.set_quietly(self.h_value[name], f"{v:g}")
-        if typed is not None:
-            self.set_quietly(self.h_scale[typed], to_scale(typed, self.committed[typed]))
         self._enable_limits(occlusion)
         if why:
             page.notify(client, "; ".join(why))

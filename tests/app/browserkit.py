@@ -76,14 +76,16 @@ def near(img: np.ndarray, rgb, tol: int = 18) -> np.ndarray:
     return np.all(np.abs(img - np.asarray(rgb)) <= tol, axis=-1)
 
 
-def stable_canvas(tab, timeout: float = 45.0) -> np.ndarray:
-    """Canvas pixels once two screenshots in a row agree (the scene fades in)."""
+def stable_canvas(tab, timeout: float = 45.0, drawn=None) -> np.ndarray:
+    """Canvas pixels once two screenshots in a row agree (the scene fades in) and, with
+    `drawn` (a test on the pixels), pass it: on a loaded machine the page can rest a
+    moment with only part of the scene's nodes made."""
     canvas = tab.locator(SCENE_CANVAS).first
     end = time.monotonic() + timeout
     last = None
     while time.monotonic() < end:
         shot = canvas.screenshot()
-        if last is not None and shot == last:
+        if last is not None and shot == last and (drawn is None or drawn(pixels(shot))):
             return pixels(shot)
         last = shot
         time.sleep(0.5)

@@ -43,7 +43,7 @@ def test_page_scene_threshold_and_timestep(insp):
         assert pg.wait_idle(120)
 
         # The scene is drawn: the visible area's green is on the canvas.
-        img = stable_canvas(tab)
+        img = stable_canvas(tab, drawn=lambda px: near(px, VISIBLE_RGB).mean() > 0.002)
         green = near(img, VISIBLE_RGB).mean()
         assert green > 0.002, f"visible-area colour covers only {green:.4%} of the canvas"
 
