@@ -156,6 +156,10 @@ class LocalEngine:
     """A process pool on this machine (in process when jobs is 1)."""
 
     def __init__(self, jobs: int) -> None:
+        if jobs > 1:  # the workers are forked: never while the warm-up holds a lock
+            from occluscope.core.metrics import _jit
+
+            _jit.wait_for_warm_up()
         self.slots = max(1, jobs)
         self._ex = (
             ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init) if jobs > 1 else None

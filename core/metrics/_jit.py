@@ -127,9 +127,22 @@ def warm_up_in_background(also_import: tuple[str, ...] = ()) -> threading.Thread
                 importlib.import_module(name)
             warm_up()
 
+    global _WARMING
     thread = threading.Thread(target=run, name="occluscope-warm-up", daemon=True)
     thread.start()
+    _WARMING = thread
     return thread
+
+
+_WARMING: threading.Thread | None = None
+
+
+def wait_for_warm_up() -> None:
+    """Block until a background warm-up has ended. Call it before forking worker
+    processes: a child forked while the warm-up thread holds an import or numba lock
+    inherits the lock but not the thread, and hangs on its first kernel."""
+    if _WARMING is not None:
+        _WARMING.join()
 
 
 def warm_up() -> float:
