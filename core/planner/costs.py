@@ -109,7 +109,8 @@ def state_costs(
             _NONE[tr.steps] = _readonly((0, tr.steps))
         ox = oy = _NONE[tr.steps]
     else:
-        ox, oy = obstacles.x, obstacles.y
+        # one compiled signature: predictions may be strided views of a state array
+        ox, oy = np.ascontiguousarray(obstacles.x), np.ascontiguousarray(obstacles.y)
     return kernels.state_costs_kernel(
         tr.x, tr.y, tr.d, tr.v, float(cfg.desired_speed), ox, oy, float(cfg.obstacle_scale)
     )

@@ -72,8 +72,11 @@ def pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
 
 
-def near(img: np.ndarray, rgb, tol: int = 18) -> np.ndarray:
-    return np.all(np.abs(img - np.asarray(rgb)) <= tol, axis=-1)
+def greenish(img: np.ndarray, by: int = 6) -> np.ndarray:
+    """Pixels whose green exceeds red and blue by `by`: the visible area as drawn (its
+    colour blended at its opacity and lit, so not its RGB), the one large green region."""
+    img = img[..., :3].astype(int)
+    return img[..., 1] - np.maximum(img[..., 0], img[..., 2]) >= by
 
 
 def stable_canvas(tab, timeout: float = 45.0, drawn=None) -> np.ndarray:

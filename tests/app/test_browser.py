@@ -15,7 +15,7 @@ import pytest
 from browserkit import (
     check,
     chromium,
-    near,
+    greenish,
     needs_chromium,
     open_tab,
     shown_valid_count,
@@ -27,7 +27,6 @@ from inspectkit import critical_step, until
 from occluscope.app.inspector.text import parse_number
 
 pytestmark = needs_chromium
-VISIBLE_RGB = np.array([0x81, 0xAF, 0x82])
 INSPECTOR = {"scenario": "right-turn-pedestrian", "max_time": 6.0, "limits": {"harm": 1.0}}
 
 
@@ -43,9 +42,9 @@ def test_page_scene_threshold_and_timestep(insp):
         assert pg.wait_idle(120)
 
         # The scene is drawn: the visible area's green is on the canvas.
-        img = stable_canvas(tab, drawn=lambda px: near(px, VISIBLE_RGB).mean() > 0.002)
-        green = near(img, VISIBLE_RGB).mean()
-        assert green > 0.002, f"visible-area colour covers only {green:.4%} of the canvas"
+        img = stable_canvas(tab, drawn=lambda px: greenish(px).mean() > 0.01)
+        green = greenish(img).mean()
+        assert green > 0.01, f"the visible area's green covers only {green:.4%} of the canvas"
 
         # A stricter threshold changes the shown count of valid trajectories.
         k = critical_step(insp, pg)

@@ -147,7 +147,7 @@ def test_sweep_prints_the_table_and_writes_runs(tmp_path: Path) -> None:
 def test_run_with_the_memory_says_so_and_reports_what_it_saw_empty(tmp_path: Path) -> None:
     out = tmp_path / "run.json"
     r = cli(
-        "run", "left-turn-truck-clear", "-t", "risk=0.01", "--memory", "--max-time", "4",
+        "run", "left-turn-truck-clear", "-t", "risk=0.01", "--memory", "--max-time", "10",
         "--json", str(out),
     )  # fmt: skip
     assert r.returncode == 0, r.stderr

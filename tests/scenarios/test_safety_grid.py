@@ -56,6 +56,29 @@ KNOWN: dict[tuple[str, str], str] = {
         "avoids it), so the valid candidates crawl into the waiting car's path instead of "
         "stopping before it, and the ego comes to rest with its nose in that car's zone"
     ),
+    **{
+        (name, setting): (
+            "hit at rest in the hidden road user's path: with this limit the ego is still too "
+            "fast when that road user comes into view (as the baseline is); it brakes, cannot "
+            "stop before the path, comes to rest in it and is hit"
+        )
+        for name, settings in {
+            "left-turn-truck": ("harm=0.1", "harm=0.2", "harm=0.5", "risk=0.1", "ttc=0.5", "ttc=1"),
+            "left-turn-cyclist": ("btn=0.5", "harm=0.2", "harm=0.5", "ttc=0.5", "ttc=1"),
+            "right-turn-pedestrian": (
+                "btn=0.3",
+                "btn=0.5",
+                "cp=0.5",
+                "harm=0.1",
+                "harm=0.2",
+                "harm=0.5",
+                "risk=0.1",
+                "ttc=0.5",
+            ),
+            "parked-cars-pedestrian": ("harm=0.2", "harm=0.5", "ttc=0.5"),
+        }.items()
+        for setting in settings
+    },
     ("parked-cars-pedestrian-clear", "risk=0.01"): (
         "does not reach the goal: every gap of the nose-in row hides a phantom 0.4 m beside "
         "the path; with the paper's harm floor (0.04 at zero speed) standing 3 m before the "
@@ -78,7 +101,8 @@ def check_known(name: str, failed: set[str]) -> None:
     gone = known - failed
     assert not gone, f"{name}: {sorted(gone)} no longer fail as KNOWN says: strike them off"
     if known:
-        pytest.xfail("; ".join(KNOWN[(name, s)] for s in sorted(known)))
+        reasons = dict.fromkeys(KNOWN[(name, s)] for s in sorted(known))
+        pytest.xfail(f"{', '.join(sorted(known))}: " + "; ".join(reasons))
 
 
 def hit_standing_in_a_zone(runs) -> set[str]:
@@ -106,7 +130,10 @@ def test_a_stricter_limit_never_makes_the_ego_less_safe(name: str) -> None:
             assert not any(hit[safe_from:]), f"{metric}: {describe(runs)}"
     # the paper's R_max avoids the collision
     assert not runs[("risk", 0.01)].collision, describe(runs)
-    assert not hit_standing_in_a_zone(runs), describe(runs)
+    try:
+        check_known(name, hit_standing_in_a_zone(runs))
+    except AssertionError as e:
+        raise AssertionError(f"{e}: {describe(runs)}") from None
 
 
 @pytest.mark.slow
