@@ -74,6 +74,7 @@ KNOWN: dict[tuple[str, str], str] = {
                 "harm=0.5",
                 "risk=0.1",
                 "ttc=0.5",
+                "ttc=1",
             ),
             "parked-cars-pedestrian": ("harm=0.2", "harm=0.5", "ttc=0.5"),
         }.items()
