@@ -55,6 +55,7 @@ TARGETS = {
     "step 3000 candidates": 30.0,  # full closed-loop step with 3,000 candidates, median
     "first step after launch": 1500.0,  # `occluscope run`, kernels in a warm cache
     "real_time_factor": 10.0,  # each bundled scenario, at least
+    "memory": 1.0,  # the occlusion memory's own stage, median per step
 }
 
 # 8 x 25 x 15 = 3,000 candidates per step (plus the loop's extra ones)
@@ -132,7 +133,7 @@ def bench(quick: bool = False, progress: bool = True, corpus: str | None = None)
     sizes_p = (1, 2, 4) if quick else (1, 2, 4, 8)
     repeat = 5 if quick else 20
     loop_runs = 1 if quick else 3
-    work = len(names) * 2 + len(sizes_n) + len(sizes_p) + len(metric_names()) + 4 + bool(corpus)
+    work = len(names) * 3 + len(sizes_n) + len(sizes_p) + len(metric_names()) + 4 + bool(corpus)
     bar = Progress(work, "bench") if progress else None
 
     def tick(note: str) -> None:
@@ -198,6 +199,17 @@ def bench(quick: bool = False, progress: bool = True, corpus: str | None = None)
         )
         rec.unlink(missing_ok=True)
 
+    # The occlusion memory's own stage: each scenario once more with the memory on.
+    for name in names:
+        cfg = SimConfig(
+            thresholds=Thresholds.from_mapping(BENCH_THRESHOLDS),
+            max_time=6.0 if quick else None,
+            memory=True,
+        )
+        run = simulate(load_scenario(name), cfg)
+        stages.setdefault("memory", []).extend(f.timings["memory"] for f in run.frames)
+        tick(f"{name} memory")
+    probe.append(speed_probe())
     # The closed loop with 3,000 candidates per step, on the first scenario.
     big = closed_loop_3000(names[0], quick)
     probe.append(speed_probe())
@@ -301,6 +313,10 @@ def bench(quick: bool = False, progress: bool = True, corpus: str | None = None)
             "first step after launch": [
                 TARGETS["first step after launch"],
                 compile_ms.get("first_step_after_launch"),
+            ],
+            "memory (median per step)": [
+                TARGETS["memory"],
+                _stats(stages.get("memory", [])).get("median"),
             ],
         },
         "real_time_factor": {

@@ -199,15 +199,16 @@ def test_bench_quick_reports_every_part(tmp_path: Path) -> None:
     assert doc["closed_loop"] and all(x["real_time_factor"] > 0 for x in doc["closed_loop"])
     assert all(x["real_time_factor_best_run"] >= x["real_time_factor"] for x in doc["closed_loop"])
     # one probe before the runs, one after each scenario, after the 3,000-candidate run,
-    # the scenario loading and the compile measurement, and one after each scaling size
+    # the memory's runs, the scenario loading and the compile measurement, and one after
+    # each scaling size
     probe = doc["speed_probe_ms"]
-    assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 3 + 3
+    assert len(probe["samples"]) == 1 + len(doc["closed_loop"]) + 4 + 3
     assert doc["closed_loop_3000"]["candidates_median"] >= 3000
     assert all(x["candidates_median"] >= 308 for x in doc["closed_loop"])
     cm = doc["compile_ms"]
     assert cm["cold"] is None and cm["warm"] > 0 and cm["kernels"] >= 10  # no cold in --quick
     assert cm["first_step_after_launch"] > 0
-    for k in ("load 30 lanelets", "load 500 lanelets", "write 500 lanelets"):
+    for k in ("load 30 lanelets", "load 500 lanelets", "write 500 lanelets", "memory"):
         assert doc["stages_ms"][k]["median"] > 0
     assert doc["corpus"] is None
     assert doc["real_time_factor"]["scenarios"] == len(doc["closed_loop"])
