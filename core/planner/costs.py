@@ -109,14 +109,24 @@ def state_costs(
             _NONE[tr.steps] = _readonly((0, tr.steps))
         ox = oy = _NONE[tr.steps]
     else:
-        # one compiled signature: predictions may be strided views of a state array
-        ox, oy = np.ascontiguousarray(obstacles.x), np.ascontiguousarray(obstacles.y)
+        ox, oy = _contiguous_readonly(obstacles.x), _contiguous_readonly(obstacles.y)
     return kernels.state_costs_kernel(
         tr.x, tr.y, tr.d, tr.v, float(cfg.desired_speed), ox, oy, float(cfg.obstacle_scale)
     )
 
 
 _NONE: dict[int, np.ndarray] = {}  # empty read-only (0, T) obstacle arrays
+
+
+def _contiguous_readonly(a: np.ndarray) -> np.ndarray:
+    """`a` as a C-contiguous read-only array (a view, or a copy of a strided one): the
+    kernel then has one compiled signature, the one warm-up compiles, whether the
+    predictions are the frozen arrays themselves or strided views of a state array."""
+    c = np.ascontiguousarray(a)
+    if c.flags.writeable:
+        c = c.view()
+        c.setflags(write=False)
+    return c
 
 
 def _readonly(shape: tuple[int, int]) -> np.ndarray:

@@ -233,15 +233,33 @@ def test_the_switch_selects_the_twin(monkeypatch):
 
 
 def test_warm_up_compiles_every_kernel_once_for_the_real_argument_types():
+    """After warm-up, a real closed loop (obstacles, phantoms, limits) and an evaluation
+    compile nothing more: every kernel has the one signature warm-up made. In a fresh
+    process, since other tests call kernels with hand-made arrays of other types."""
     assert "occluscope.core.metrics.brake.a_req_kernel" in _jit.KERNELS
-    assert _jit.warm_up() >= 0.0
-    trajs, preds, ego = synthetic_case(50, 30, 4)
-    evaluate(trajs, preds, ego, ["btn"])
-    for kernel in _jit.KERNELS.values():
-        assert len(kernel.dispatcher().signatures) == 1, (
-            kernel.__name__,
-            kernel.dispatcher().signatures,
-        )
+    code = textwrap.dedent(
+        """
+        from occluscope.app.common import load_scenario
+        from occluscope.core.assess import Thresholds
+        from occluscope.core.metrics import _jit, evaluate, synthetic_case
+        from occluscope.core.simulation import SimConfig, simulate
+
+        assert _jit.warm_up() >= 0.0
+        for name in ("left-turn-truck", "parked-cars-pedestrian"):
+            cfg = SimConfig(thresholds=Thresholds(risk=0.01, btn=0.5), max_time=3.0)
+            simulate(load_scenario(name), cfg)
+        evaluate(*synthetic_case(50, 30, 4), ["btn"])
+        for kernel in _jit.KERNELS.values():
+            sigs = kernel.dispatcher().signatures
+            print(kernel.__name__, len(sigs), sigs if len(sigs) != 1 else "")
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != _jit.ENV_SWITCH}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    counts = [ln.split(" ", 2) for ln in r.stdout.splitlines()]
+    assert len(counts) >= 10, r.stdout
+    assert all(n == "1" for _, n, *_ in counts), r.stdout
 
 
 def test_warm_up_is_free_when_switched_off(monkeypatch):
