@@ -236,10 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     (OCCLUSCOPE_DEBUG=1 shows its traceback)."""
     from occluscope.core import allocator
 
-    from .common import UserError, fail
+    from .common import UserError, fail, install_interrupt_handler
 
     try:
         args = parser().parse_args(argv)
+        install_interrupt_handler()
         allocator.tune()
         if args.command in ("run", "sweep", "serve"):  # they evaluate metrics soon
             from occluscope.core.metrics import _jit

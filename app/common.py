@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -181,3 +183,27 @@ def metric_table() -> str:
             f"| {m.no_conflict:g} | {m.summary} |"
         )
     return "\n".join(rows)
+
+
+_INTERRUPTED = threading.Event()
+
+
+def _on_sigint(signum, frame) -> None:
+    _INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
+def install_interrupt_handler() -> None:
+    """Ctrl-C raises KeyboardInterrupt as usual and is also remembered: numba swallows the
+    KeyboardInterrupt that arrives while it compiles a kernel (the first run after an
+    install compiles for about 20 s), so the loops check `raise_if_interrupted` too."""
+    if threading.current_thread() is threading.main_thread():
+        _INTERRUPTED.clear()
+        signal.signal(signal.SIGINT, _on_sigint)
+
+
+def raise_if_interrupted(*_: object) -> None:
+    """Raise KeyboardInterrupt if Ctrl-C came since the handler was installed (usable as
+    an `on_frame` callback)."""
+    if _INTERRUPTED.is_set():
+        raise KeyboardInterrupt

@@ -25,7 +25,7 @@ from occluscope import scenarios as bundled
 from occluscope.core import report
 from occluscope.core.simulation import SimConfig, SimulationError, simulate
 
-from .common import UserError
+from .common import UserError, raise_if_interrupted
 
 ENGINES = ("local", "ray")
 RAY_MISSING = "--engine ray needs Ray, an optional extra: pip install 'occluscope[ray]'"
@@ -96,7 +96,7 @@ def _simulate(task: Task, path: Path) -> tuple[dict[str, Any], bytes | None]:
     if task.scenario in bundled.BUNDLED:
         world = replace(world, scenario_id=task.scenario)
     try:
-        run = simulate(world, task.config)
+        run = simulate(world, task.config, on_frame=raise_if_interrupted)
     except SimulationError as e:
         msg = str(e)
         prefix = f"{world.scenario_id}: "

@@ -24,6 +24,7 @@ from .common import (
     atomic_write_text,
     check_writable,
     load_scenario,
+    raise_if_interrupted,
     scenario_folder,
     scenario_path,
 )
@@ -106,10 +107,12 @@ def cmd_run(args) -> int:
 
         rec_path = check_recording_path(args.record)
     world = load_scenario(args.scenario, args.scenario_dir)
+    raise_if_interrupted()
     try:
-        run = simulate(world, cfg)
+        run = simulate(world, cfg, on_frame=raise_if_interrupted)
     except SimulationError as e:
         raise UserError(simulation_error(args.scenario, world, e)) from e
+    raise_if_interrupted()
     print(format_run(run, world.scenario_id))
     if json_path:
         atomic_write_text(json_path, json.dumps(report.summary(run), indent=1))

@@ -484,6 +484,18 @@ def test_interrupted_run_leaves_no_partial_file(files, tmp_path):
     assert (tmp_path / "old.json").read_text() == '{"old": true}'
 
 
+def test_ctrl_c_while_the_kernels_compile_still_interrupts(tmp_path):
+    """numba swallows a KeyboardInterrupt that arrives while it compiles (the first run
+    after an install compiles for about 20 s): Ctrl-C then must still end the run."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))  # an empty cache: cold
+    env.pop("OCCLUSCOPE_NO_JIT", None)
+    args = [*CMD, "run", "left-turn-cyclist", "--json", str(tmp_path / "out.json")]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    r, _ = _interrupt_when_busy(p, cpu=8.0)  # mid-compile (a cold one takes ~25 s)
+    one_line_error(r, "interrupted", code=130)
+    assert not (tmp_path / "out.json").exists()
+
+
 def test_interrupted_sweep_stops_its_workers(files, tmp_path):
     rec = tmp_path / "rec"
     p = subprocess.Popen(
