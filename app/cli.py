@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     (OCCLUSCOPE_DEBUG=1 shows its traceback)."""
     from occluscope.core import allocator
 
-    from .common import UserError, fail, install_interrupt_handler
+    from .common import UserError, fail, install_interrupt_handler, interrupt_heard
 
     try:
         args = parser().parse_args(argv)
@@ -252,6 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         return fail(str(e))
     except KeyboardInterrupt:
+        interrupt_heard()
         return fail("interrupted", 130)
     except BrokenPipeError:
         with contextlib.suppress(OSError):

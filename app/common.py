@@ -186,19 +186,53 @@ def metric_table() -> str:
 
 
 _INTERRUPTED = threading.Event()
+_HANDLED = threading.Event()
+INTERRUPT_GRACE = 2.0  # s the main thread has to act on Ctrl-C before the process ends
 
 
 def _on_sigint(signum, frame) -> None:
-    _INTERRUPTED.set()
-    raise KeyboardInterrupt
+    if not _INTERRUPTED.is_set():
+        _INTERRUPTED.set()
+        threading.Thread(target=_end_if_unheard, name="occluscope-interrupt", daemon=True).start()
+    if not _in_compiler(frame):
+        raise KeyboardInterrupt
+    # inside numba's compiler a KeyboardInterrupt is swallowed (with a traceback printed by
+    # ctypes): leave it to the checks and to _end_if_unheard
+
+
+def _in_compiler(frame) -> bool:
+    while frame is not None:
+        name = frame.f_code.co_filename
+        if f"{os.sep}numba{os.sep}" in name or f"{os.sep}llvmlite{os.sep}" in name:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _end_if_unheard() -> None:
+    """A main thread inside numba's compiler neither sees the KeyboardInterrupt nor
+    reaches a check before the compile ends (about 25 s on a first run): end the process
+    with the one-line message. It has written nothing yet (files are written after the
+    run, atomically), so nothing is left half-written."""
+    if not _HANDLED.wait(INTERRUPT_GRACE):
+        sys.stderr.write("occluscope: error: interrupted\n")
+        sys.stderr.flush()
+        os._exit(130)
+
+
+def interrupt_heard() -> None:
+    """The main thread is handling Ctrl-C (stopping workers, removing temporary files)."""
+    _HANDLED.set()
 
 
 def install_interrupt_handler() -> None:
     """Ctrl-C raises KeyboardInterrupt as usual and is also remembered: numba swallows the
     KeyboardInterrupt that arrives while it compiles a kernel (the first run after an
-    install compiles for about 20 s), so the loops check `raise_if_interrupted` too."""
+    install compiles for about 25 s), so the loops check `raise_if_interrupted`, and a
+    Ctrl-C nobody acts on within INTERRUPT_GRACE ends the process."""
     if threading.current_thread() is threading.main_thread():
         _INTERRUPTED.clear()
+        _HANDLED.clear()
         signal.signal(signal.SIGINT, _on_sigint)
 
 

@@ -25,7 +25,7 @@ from occluscope import scenarios as bundled
 from occluscope.core import report
 from occluscope.core.simulation import SimConfig, SimulationError, simulate
 
-from .common import UserError, raise_if_interrupted
+from .common import UserError, interrupt_heard, raise_if_interrupted
 
 ENGINES = ("local", "ray")
 RAY_MISSING = "--engine ray needs Ray, an optional extra: pip install 'occluscope[ray]'"
@@ -328,6 +328,8 @@ def execute(
                 done(*engine.next_done())
         while engine.busy():
             done(*engine.next_done())
-    except BaseException:
+    except BaseException as e:
+        if isinstance(e, KeyboardInterrupt):
+            interrupt_heard()  # stopping the workers may take longer than the grace
         engine.stop()
         raise

@@ -236,7 +236,9 @@ def cmd_serve(args) -> int:
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
-        pass
+        from ..common import interrupt_heard
+
+        interrupt_heard()  # closing the server takes its time
     finally:
         insp.close()
     print("occluscope inspector stopped", flush=True)

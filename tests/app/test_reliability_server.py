@@ -1,4 +1,4 @@
-"""The inspector under load and faults (issue 8), in-process on 127.0.0.1, port 0.
+"""The inspector under load and faults, in-process on 127.0.0.1, port 0.
 
 Real websocket clients speak viser's protocol (notes: subprotocol `viser-v<version>`;
 server frames are [8 B inner size][8 B compressed size][zstd msgpack][binary buffers];
