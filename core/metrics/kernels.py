@@ -56,22 +56,29 @@ _NO_KNOWN = np.zeros((1, 1, 1), dtype=bool)
 
 
 @_jit.jit(error_model="numpy")
-def _overlap(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2):
-    """geometry.rect_overlap for one pair."""
+def _frames(dx, dy, c1, s1, c2, s2):
+    """The relative turn (cos, sin) and the offset in each rectangle's own frame."""
     ct = c1 * c2 + s1 * s2
     st = c1 * s2 - s1 * c2
-    x1 = dx * c1 + dy * s1
-    y1 = dy * c1 - dx * s1
-    x2 = dx * c2 + dy * s2
-    y2 = dy * c2 - dx * s2
-    act = abs(ct)
-    ast = abs(st)
-    return (
+    return ct, st, dx * c1 + dy * s1, dy * c1 - dx * s1, dx * c2 + dy * s2, dy * c2 - dx * s2
+
+
+@_jit.jit(error_model="numpy")
+def _separated(x1, y1, x2, y2, act, ast, a1, b1, a2, b2):
+    """The separating-axis test on the four axes, in the frames of `_frames`."""
+    return not (
         abs(x1) <= a1 + a2 * act + b2 * ast
         and abs(y1) <= b1 + a2 * ast + b2 * act
         and abs(x2) <= a2 + a1 * act + b1 * ast
         and abs(y2) <= b2 + a1 * ast + b1 * act
     )
+
+
+@_jit.jit(error_model="numpy")
+def _overlap(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2):
+    """geometry.rect_overlap for one pair."""
+    ct, st, x1, y1, x2, y2 = _frames(dx, dy, c1, s1, c2, s2)
+    return not _separated(x1, y1, x2, y2, abs(ct), abs(st), a1, b1, a2, b2)
 
 
 @_jit.jit(error_model="numpy")
@@ -93,16 +100,11 @@ def _corner_box(x, y, ct, st, a_box, b_box, a, b):
 @_jit.jit(error_model="numpy")
 def _distance(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2):
     """geometry.rect_distance for one pair."""
-    ct = c1 * c2 + s1 * s2
-    st = c1 * s2 - s1 * c2
-    x1 = dx * c1 + dy * s1
-    y1 = dy * c1 - dx * s1
-    x2 = dx * c2 + dy * s2
-    y2 = dy * c2 - dx * s2
+    ct, st, x1, y1, x2, y2 = _frames(dx, dy, c1, s1, c2, s2)
+    if not _separated(x1, y1, x2, y2, abs(ct), abs(st), a1, b1, a2, b2):
+        return 0.0
     d12 = _corner_box(x1, y1, ct, st, a1, b1, a2, b2)
     d21 = _corner_box(-x2, -y2, ct, -st, a2, b2, a1, b1)
-    if _overlap(dx, dy, c1, s1, a1, b1, c2, s2, a2, b2):
-        return 0.0
     return min(d12, d21)
 
 
