@@ -106,7 +106,7 @@ def state_costs(
         return state_costs_numpy(tr, cfg, obstacles)
     if obstacles is None:
         if tr.steps not in _NONE:
-            _NONE[tr.steps] = _readonly((0, tr.steps))
+            _NONE[tr.steps] = _contiguous_readonly(np.zeros((0, tr.steps)))
         ox = oy = _NONE[tr.steps]
     else:
         ox, oy = _contiguous_readonly(obstacles.x), _contiguous_readonly(obstacles.y)
@@ -127,12 +127,6 @@ def _contiguous_readonly(a: np.ndarray) -> np.ndarray:
         c = c.view()
         c.setflags(write=False)
     return c
-
-
-def _readonly(shape: tuple[int, int]) -> np.ndarray:
-    a = np.zeros(shape)
-    a.setflags(write=False)
-    return a
 
 
 def state_costs_numpy(
