@@ -215,9 +215,9 @@ def _end_if_unheard() -> None:
     with the one-line message. It has written nothing yet (files are written after the
     run, atomically), so nothing is left half-written."""
     if not _HANDLED.wait(INTERRUPT_GRACE):
-        sys.stderr.write("occluscope: error: interrupted\n")
+        code = fail("interrupted", 130)
         sys.stderr.flush()
-        os._exit(130)
+        os._exit(code)
 
 
 def interrupt_heard() -> None:
